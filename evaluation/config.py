@@ -1,0 +1,180 @@
+"""Typed, validated configuration of the evaluation room.
+
+Built once in launch.py from the composed Hydra config (``evaluation:``
+section plus the top-level ``policy`` key and ``seed``) and handed to the
+room; nothing here reads Hydra itself. Every length is a fraction of the
+scene box diagonal, so no setting depends on a scene's units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+from conf_errors import ConfigError
+
+VARIANTS = ("visibility", "backprojection")
+POLICIES = ("random", "volumetric", "oracle")
+
+
+def _number(section: str, d: Mapping[str, Any], key: str, kind, low=None, high=None,
+            low_open=False):
+    full_key = f"{section}.{key}"
+    if key not in d:
+        raise ConfigError(full_key, "is missing")
+    value = d[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(full_key, f"must be a number, got {value!r}")
+    if kind is int:
+        if float(value) != int(value):
+            raise ConfigError(full_key, f"must be an integer, got {value!r}")
+        value = int(value)
+    else:
+        value = float(value)
+    if low is not None and (value < low or (low_open and value == low)):
+        bound = ">" if low_open else ">="
+        raise ConfigError(full_key, f"must be {bound} {low}, got {value}")
+    if high is not None and value > high:
+        raise ConfigError(full_key, f"must be <= {high}, got {value}")
+    return value
+
+
+def parse_policies(value: Any) -> tuple[str, ...]:
+    """The top-level ``policy`` key: one name, a comma-separated string, or a list."""
+    if isinstance(value, str):
+        names = [name.strip() for name in value.split(",") if name.strip()]
+    elif isinstance(value, (list, tuple)) or (
+        hasattr(value, "__iter__") and not isinstance(value, Mapping)
+    ):
+        names = [str(name).strip() for name in value]
+    else:
+        raise ConfigError("policy", f"must be a name or a list of names, got {value!r}")
+    if not names:
+        raise ConfigError("policy", "names no policy")
+    for name in names:
+        if name not in POLICIES:
+            raise ConfigError("policy", f"unknown policy {name!r}; choose from {list(POLICIES)}")
+    if len(set(names)) != len(names):
+        raise ConfigError("policy", f"lists a policy twice: {names}")
+    return tuple(names)
+
+
+@dataclass(frozen=True)
+class CoverageConfig:
+    """How ground-truth coverage is measured.
+
+    variant: "visibility" (frustum + range + depth test against the pose
+      frame's ground-truth depth) or "backprojection" (the authors' protocol:
+      covered when a back-projected ground-truth depth point lies within
+      ``cover_distance``).
+    n_points: ground-truth surface points per scene (paper 100,000).
+    sensor_range: maximal z-depth a camera senses, fraction of the box diagonal.
+    depth_tolerance: how far behind the depth surface a point may sit and
+      still count as visible, fraction of the box diagonal (a footprint of
+      ``pixel_slack`` pixels at the point's depth is added, for slanted faces).
+    cover_distance: the authors' variant's radius, fraction of the box diagonal.
+    """
+
+    variant: str
+    n_points: int
+    sensor_range: float
+    depth_tolerance: float
+    cover_distance: float
+    pixel_slack: float = 1.0
+
+
+@dataclass(frozen=True)
+class VolumetricConfig:
+    """The volumetric information-gain baseline.
+
+    cells: voxels along the longest side of the scene box.
+    ray_stride: one ray every ``ray_stride`` pixels in each image direction,
+      both for integrating depth and for scoring candidates.
+    """
+
+    cells: int
+    ray_stride: int
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """One evaluation run.
+
+    steps: NBV steps per trajectory (the curve has steps + 1 values).
+    n_starts: seeded start poses per scene (taken from scene.start_poses).
+    frames_per_step: frames captured flying to the next pose, the last being
+      the pose frame itself (paper n = 4).
+    policies: names from POLICIES, in report order.
+    seed: base seed of point sampling and of the random policies.
+    progress: draw a progress bar.
+    write_trajectories: one JSON file per (scene, policy, start).
+    """
+
+    coverage: CoverageConfig
+    volumetric: VolumetricConfig
+    steps: int
+    n_starts: int
+    frames_per_step: int
+    policies: tuple[str, ...]
+    seed: int = 0
+    progress: bool = True
+    write_trajectories: bool = True
+
+    @staticmethod
+    def from_dict(d: Mapping[str, Any], policy: Any = None, seed: int = 0) -> "EvaluationConfig":
+        """Build from the ``evaluation`` section; ``policy`` is the top-level key."""
+        section = "evaluation"
+        if not isinstance(d, Mapping):
+            raise ConfigError(section, f"must be a mapping, got {type(d).__name__}")
+        known = {"variant", "n_points", "sensor_range", "depth_tolerance", "cover_distance",
+                 "pixel_slack", "voxel_cells", "ray_stride", "steps", "n_starts",
+                 "frames_per_step", "progress", "write_trajectories"}
+        for key in d:
+            if key not in known:
+                raise ConfigError(f"{section}.{key}", f"unknown key; known: {sorted(known)}")
+        variant = d.get("variant", "visibility")
+        if variant not in VARIANTS:
+            raise ConfigError(f"{section}.variant", f"must be one of {list(VARIANTS)}, got {variant!r}")
+        coverage = CoverageConfig(
+            variant=variant,
+            n_points=_number(section, d, "n_points", int, low=1),
+            sensor_range=_number(section, d, "sensor_range", float, low=0.0, low_open=True),
+            depth_tolerance=_number(section, d, "depth_tolerance", float, low=0.0),
+            cover_distance=_number(section, d, "cover_distance", float, low=0.0, low_open=True),
+            pixel_slack=_number(section, {"pixel_slack": d.get("pixel_slack", 1.0)},
+                                "pixel_slack", float, low=0.0),
+        )
+        volumetric = VolumetricConfig(
+            cells=_number(section, d, "voxel_cells", int, low=2, high=512),
+            ray_stride=_number(section, d, "ray_stride", int, low=1),
+        )
+        if policy is None:
+            raise ConfigError("policy", "is missing (a name or a list of names)")
+        for key in ("progress", "write_trajectories"):
+            if key in d and not isinstance(d[key], bool):
+                raise ConfigError(f"{section}.{key}", f"must be true or false, got {d[key]!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise ConfigError("seed", f"must be an integer, got {seed!r}")
+        return EvaluationConfig(
+            coverage=coverage,
+            volumetric=volumetric,
+            steps=_number(section, d, "steps", int, low=1),
+            n_starts=_number(section, d, "n_starts", int, low=1),
+            frames_per_step=_number(section, d, "frames_per_step", int, low=1),
+            policies=parse_policies(policy),
+            seed=seed,
+            progress=bool(d.get("progress", True)),
+            write_trajectories=bool(d.get("write_trajectories", True)),
+        )
+
+    def as_dict(self) -> dict:
+        """JSON-ready copy, recorded in every output."""
+        out = {}
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if hasattr(value, "__dataclass_fields__"):
+                value = {f.name: getattr(value, f.name) for f in fields(value)}
+            elif isinstance(value, tuple):
+                value = list(value)
+            out[field.name] = value
+        return out

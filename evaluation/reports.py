@@ -1,0 +1,239 @@
+"""Outputs of an evaluation: trajectory files, results.json, a Markdown table, PNG curves.
+
+The trajectory file format is documented in docs/evaluation.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections import defaultdict
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from evaluation.config import EvaluationConfig
+from evaluation.coverage import CoverageLengths
+from evaluation.metrics import mean_std
+from evaluation.runner import Trajectory
+
+TRAJECTORY_FORMAT = "macarons-trajectory/1"
+CAMERA_CONVENTION = (
+    "world_T_cam 4x4 maps camera to world coordinates; OpenCV camera axes "
+    "(x right, y down, z forward); pixel (row i, col j) centre at (j + 0.5, i + 0.5); "
+    "square pixels; field of view on the short image side; depth is z-depth"
+)
+
+
+def _json_ready(value):
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _json_ready(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if hasattr(value, "minimum") and hasattr(value, "maximum"):
+        return {"minimum": _json_ready(value.minimum), "maximum": _json_ready(value.maximum)}
+    return value
+
+
+def _write_json(path: Path, payload) -> None:
+    """Write through a temporary file so a crash never leaves half a file."""
+    temporary = path.with_name(path.name + ".tmp")
+    with open(temporary, "w") as handle:
+        json.dump(_json_ready(payload), handle, indent=1)
+    os.replace(temporary, path)
+
+
+def safe_name(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "scene"
+
+
+def trajectory_filename(trajectory: Trajectory) -> str:
+    return (f"{safe_name(trajectory.scene_name)}__{trajectory.policy}"
+            f"__start{trajectory.start_number:02d}.json")
+
+
+def trajectory_record(trajectory: Trajectory, scene, config: EvaluationConfig,
+                      n_points: int) -> dict:
+    """The JSON content of one trajectory file (docs/evaluation.md)."""
+    lengths = CoverageLengths.from_config(config.coverage, scene.box.diagonal)
+    frames = []
+    pose_number = 0
+    for number, (world_T_cam, pose_frame, step) in enumerate(
+            zip(trajectory.frame_world_T_cam, trajectory.frame_is_pose, trajectory.frame_step)):
+        entry = {"frame": number, "step": int(step),
+                 "kind": "pose" if pose_frame else "interpolated",
+                 "world_T_cam": world_T_cam}
+        if pose_frame:
+            entry["pose_index"] = int(trajectory.pose_indices[pose_number])
+            entry["coverage"] = float(trajectory.coverage[pose_number])
+            pose_number += 1
+        frames.append(entry)
+    return {
+        "format": TRAJECTORY_FORMAT,
+        "scene": {"name": scene.name, **scene.description()},
+        "image": {"height": int(scene.height), "width": int(scene.width),
+                  "fov_deg": float(scene.fov_deg), "K": scene.K},
+        "camera_convention": CAMERA_CONVENTION,
+        "policy": trajectory.policy,
+        "start_number": trajectory.start_number,
+        "start_pose": trajectory.start_pose,
+        "seed": trajectory.seed,
+        "coverage_protocol": {
+            "variant": config.coverage.variant,
+            "n_points": n_points,
+            "box_diagonal": scene.box.diagonal,
+            "sensor_range": lengths.sensor_range,
+            "depth_tolerance": lengths.depth_tolerance,
+            "pixel_slack": lengths.pixel_slack,
+            "cover_distance": lengths.cover_distance,
+            "ground_excluded": True,
+            "counted_frames": "pose frames only",
+        },
+        "steps": len(trajectory.coverage) - 1,
+        "frames_per_step": config.frames_per_step,
+        "frames": frames,
+        "pose_indices": trajectory.pose_indices,
+        "coverage": trajectory.coverage,
+        "auc": trajectory.auc,
+        "seconds": trajectory.seconds,
+    }
+
+
+def write_trajectory(folder: Path, trajectory: Trajectory, scene, config: EvaluationConfig,
+                     n_points: int) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / trajectory_filename(trajectory)
+    _write_json(path, trajectory_record(trajectory, scene, config, n_points))
+    return path
+
+
+def load_trajectory(path) -> dict:
+    """Read a trajectory file; a wrong format is reported with the file name."""
+    path = Path(path)
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path}: not a readable trajectory file ({error})") from error
+    if record.get("format") != TRAJECTORY_FORMAT:
+        raise ValueError(f"{path}: format is {record.get('format')!r}, "
+                         f"expected {TRAJECTORY_FORMAT!r}")
+    return record
+
+
+def summarise(trajectories: Sequence[Trajectory], policies: Sequence[str]) -> dict:
+    """Per scene and policy: AUC mean, std, the per-start AUCs and the mean curve."""
+    grouped = defaultdict(list)
+    scene_order = []
+    for trajectory in trajectories:
+        if trajectory.scene_name not in scene_order:
+            scene_order.append(trajectory.scene_name)
+        grouped[(trajectory.scene_name, trajectory.policy)].append(trajectory)
+    scenes = {}
+    for scene_name in scene_order:
+        per_policy = {}
+        for policy in policies:
+            runs = sorted(grouped.get((scene_name, policy), []), key=lambda t: t.start_number)
+            if not runs:
+                continue
+            mean, std = mean_std([run.auc for run in runs])
+            per_policy[policy] = {
+                "auc_mean": mean, "auc_std": std,
+                "auc_per_start": [run.auc for run in runs],
+                "start_poses": [run.start_pose for run in runs],
+                "final_coverage_mean": float(np.mean([run.coverage[-1] for run in runs])),
+                "mean_curve": np.mean([run.coverage for run in runs], axis=0),
+                "seconds_mean": float(np.mean([run.seconds for run in runs])),
+            }
+        scenes[scene_name] = per_policy
+    overall = {}
+    for policy in policies:
+        means = [scenes[s][policy]["auc_mean"] for s in scene_order if policy in scenes[s]]
+        if means:
+            overall[policy] = {"auc_mean_over_scenes": float(np.mean(means)),
+                               "auc_std_over_scenes": float(np.std(means))}
+    return {"scenes": scenes, "average": overall}
+
+
+def markdown_table(summary: dict, policies: Sequence[str]) -> str:
+    """AUC mean +- std per scene (rows) and policy (columns), like Table 1."""
+    header = "| scene | " + " | ".join(policies) + " |"
+    rule = "| --- | " + " | ".join("---" for _ in policies) + " |"
+    lines = [header, rule]
+    for scene_name, per_policy in summary["scenes"].items():
+        cells = []
+        for policy in policies:
+            entry = per_policy.get(policy)
+            cells.append("-" if entry is None else
+                         f"{entry['auc_mean']:.3f} +- {entry['auc_std']:.3f}")
+        lines.append(f"| {scene_name} | " + " | ".join(cells) + " |")
+    cells = []
+    for policy in policies:
+        entry = summary["average"].get(policy)
+        cells.append("-" if entry is None else f"**{entry['auc_mean_over_scenes']:.3f}**")
+    lines.append("| **average** | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_curves(path: Path, scene_name: str, trajectories: Sequence[Trajectory],
+                policies: Sequence[str]) -> None:
+    """Coverage against NBV step for one scene: each start thin, the mean bold."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(6, 4), dpi=100)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for number, policy in enumerate(policies):
+        runs = [t for t in trajectories if t.scene_name == scene_name and t.policy == policy]
+        if not runs:
+            continue
+        colour = colours[number % len(colours)]
+        for run in runs:
+            axes.plot(run.coverage, color=colour, alpha=0.25, linewidth=0.8)
+        mean_curve = np.mean([run.coverage for run in runs], axis=0)
+        mean_auc = float(np.mean([run.auc for run in runs]))
+        axes.plot(mean_curve, color=colour, linewidth=2.0,
+                  label=f"{policy} (AUC {mean_auc:.3f})")
+    axes.set_xlabel("NBV step")
+    axes.set_ylabel("surface coverage")
+    axes.set_ylim(0, 1)
+    axes.set_title(scene_name)
+    axes.grid(alpha=0.3)
+    axes.legend(loc="lower right")
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+
+
+def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: EvaluationConfig,
+                  scene_descriptions: dict) -> dict:
+    """results.json, results.md and coverage_<scene>.png in run_dir; returns the paths."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    summary = summarise(trajectories, config.policies)
+    results = {"config": config.as_dict(), "scenes_described": scene_descriptions, **summary,
+               "trajectories": [{"scene": t.scene_name, "policy": t.policy,
+                                 "start_number": t.start_number, "start_pose": t.start_pose,
+                                 "auc": t.auc, "final_coverage": float(t.coverage[-1]),
+                                 "seconds": t.seconds,
+                                 "file": f"trajectories/{trajectory_filename(t)}"}
+                                for t in trajectories]}
+    results_path = run_dir / "results.json"
+    _write_json(results_path, results)
+    table_path = run_dir / "results.md"
+    table = ("# Surface coverage AUC (mean +- std over starts)\n\n"
+             f"{config.n_starts} starts per scene, {config.steps} NBV steps, coverage variant "
+             f"`{config.coverage.variant}`, {config.coverage.n_points} ground-truth points.\n\n"
+             + markdown_table(summary, config.policies))
+    table_path.write_text(table)
+    curve_paths = []
+    for scene_name in summary["scenes"]:
+        path = run_dir / f"coverage_{safe_name(scene_name)}.png"
+        plot_curves(path, scene_name, trajectories, config.policies)
+        curve_paths.append(path)
+    return {"results": results_path, "table": table_path, "curves": curve_paths}

@@ -1,0 +1,209 @@
+"""Fly every policy from the same seeded starts and measure ground-truth coverage."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from conf_errors import ConfigError
+from evaluation.baselines import make_policy
+from evaluation.config import EvaluationConfig
+from evaluation.coverage import CoverageLengths, CoverageTracker
+from evaluation.metrics import auc
+from evaluation.policy import Observation, Policy
+from evaluation.surface_points import sample_surface_points
+from scenes.types import Frame
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One evaluated trajectory.
+
+    frame_world_T_cam: (F, 4, 4) every frame in flight order, F = 1 + steps * n;
+    frame_is_pose: (F,) bool, True for pose frames (where coverage is measured);
+    frame_step: (F,) int, the NBV step whose flight captured the frame (0: start);
+    pose_indices: (steps + 1,) int64 pose-grid indices of the pose frames;
+    coverage: (steps + 1,) float64 covered fraction after each pose frame;
+    auc: mean of coverage; seconds: wall time of the trajectory.
+    """
+
+    scene_name: str
+    policy: str
+    start_number: int
+    start_pose: int
+    seed: int
+    frame_world_T_cam: np.ndarray
+    frame_is_pose: np.ndarray
+    frame_step: np.ndarray
+    pose_indices: np.ndarray
+    coverage: np.ndarray
+    auc: float
+    seconds: float
+
+
+def trajectory_seed(base_seed: int, scene_number: int, start_number: int) -> int:
+    """Seed shared by every policy on one (scene, start): same draws, fair comparison."""
+    sequence = np.random.SeedSequence([base_seed, scene_number, start_number])
+    return int(sequence.generate_state(1)[0])
+
+
+def ground_truth_points(scene, config: EvaluationConfig, scene_number: int) -> np.ndarray:
+    """The scene's ground-truth surface points (N, 3), ground excluded."""
+    seed = int(np.random.SeedSequence([config.seed, scene_number]).generate_state(1)[0])
+    return sample_surface_points(scene.surface_triangles(), scene.box,
+                                 config.coverage.n_points, seed)
+
+
+def _without_depth(frame: Frame) -> Frame:
+    """The frame as an RGB-only policy may see it: depth NaN, mask False, read-only."""
+    depth = np.broadcast_to(np.float32(np.nan), frame.depth.shape)
+    mask = np.broadcast_to(False, frame.mask.shape)
+    return Frame(rgb=frame.rgb, depth=depth, mask=mask, world_T_cam=frame.world_T_cam)
+
+
+def run_trajectory(scene, policy: Policy, points: np.ndarray, start_pose: int,
+                   config: EvaluationConfig, seed: int, start_number: int = 0,
+                   on_step: Callable[[], None] | None = None) -> Trajectory:
+    """Fly ``config.steps`` NBV steps from ``start_pose`` and record coverage.
+
+    Candidates are ``scene.neighbours(pose)``; the flight to the chosen one is
+    ``scene.fly(pose, choice, frames_per_step)`` whose last frame is the pose
+    frame. Coverage counts pose frames only. A pose without valid neighbours
+    keeps the camera where it is (the step repeats the pose frame).
+    """
+    began = time.perf_counter()
+    lengths = CoverageLengths.from_config(config.coverage, scene.box.diagonal)
+    tracker = CoverageTracker(points, scene.K, lengths, config.coverage.variant)
+    policy.reset(scene.box, seed)
+    grants_truth = policy.uses_ground_truth
+
+    def shown(frames):
+        if not policy.needs_frames:
+            return ()
+        return tuple(frames) if grants_truth else tuple(_without_depth(f) for f in frames)
+
+    pose = int(start_pose)
+    frame = scene.render_pose(pose)
+    poses_flown = [frame.world_T_cam]
+    is_pose = [True]
+    frame_step = [0]
+    visited = [pose]
+    coverage = [tracker.add(frame.depth, frame.world_T_cam)]
+    recent = (frame,)
+    for step in range(1, config.steps + 1):
+        candidates = np.asarray(scene.neighbours(pose), dtype=np.int64)
+        if len(candidates) == 0:
+            target = pose
+            flight = np.repeat(frame.world_T_cam[None], config.frames_per_step, axis=0)
+        else:
+            observation = Observation(
+                step=step - 1, pose_index=pose, visited=tuple(visited), frames=shown(recent),
+                candidate_world_T_cam=scene.pose_grid.world_T_cam(candidates),
+                K=scene.K, height=scene.height, width=scene.width, box=scene.box,
+                scene=scene if grants_truth else None,
+                ground_truth=tracker if grants_truth else None)
+            target = int(policy.choose(observation, candidates))
+            if target not in candidates:
+                raise RuntimeError(f"policy {policy.name!r} chose pose {target}, "
+                                   f"not one of the candidates {candidates.tolist()}")
+            flight = scene.fly(pose, target, config.frames_per_step)
+        captured = []
+        for number, world_T_cam in enumerate(flight):
+            last = number == len(flight) - 1
+            if last:
+                frame = scene.render_pose(target)
+                captured.append(frame)
+            elif policy.needs_frames:
+                captured.append(scene.render(world_T_cam))
+            poses_flown.append(frame.world_T_cam if last else np.asarray(world_T_cam))
+            is_pose.append(last)
+            frame_step.append(step)
+        pose = target
+        visited.append(pose)
+        coverage.append(tracker.add(frame.depth, frame.world_T_cam))
+        recent = tuple(captured)
+        if on_step is not None:
+            on_step()
+    curve = np.asarray(coverage)
+    return Trajectory(
+        scene_name=scene.name, policy=policy.name, start_number=start_number,
+        start_pose=int(start_pose), seed=seed,
+        frame_world_T_cam=np.asarray(poses_flown), frame_is_pose=np.asarray(is_pose),
+        frame_step=np.asarray(frame_step), pose_indices=np.asarray(visited, dtype=np.int64),
+        coverage=curve, auc=auc(curve), seconds=time.perf_counter() - began)
+
+
+def start_poses(scene, n_starts: int) -> np.ndarray:
+    """The first n_starts of the scene's seeded start poses."""
+    starts = np.asarray(scene.start_poses, dtype=np.int64)
+    if len(starts) < n_starts:
+        raise ConfigError("evaluation.n_starts",
+                          f"asks for {n_starts} starts but scene {scene.name!r} has "
+                          f"{len(starts)} start poses")
+    return starts[:n_starts]
+
+
+def evaluate(scenes: Sequence, config: EvaluationConfig,
+             on_trajectory: Callable[[Trajectory, object, np.ndarray], None] | None = None,
+             ) -> list[Trajectory]:
+    """Every policy from every start of every scene; the same starts, candidate
+    sets (the pose grid's neighbours) and seeds for every policy.
+
+    on_trajectory(trajectory, scene, points) is called as each one finishes
+    (the task writes its file there, so finished work survives a crash).
+    """
+    for scene in scenes:
+        start_poses(scene, config.n_starts)
+    total = len(scenes) * config.n_starts * len(config.policies) * config.steps
+    results: list[Trajectory] = []
+    with _progress(config.progress, total) as advance:
+        for scene_number, scene in enumerate(scenes):
+            points = ground_truth_points(scene, config, scene_number)
+            for start_number, start in enumerate(start_poses(scene, config.n_starts)):
+                seed = trajectory_seed(config.seed, scene_number, start_number)
+                for name in config.policies:
+                    advance(description=f"{scene.name} / {name} / start {start_number}")
+                    trajectory = run_trajectory(scene, make_policy(name, config), points,
+                                                int(start), config, seed, start_number,
+                                                on_step=advance)
+                    results.append(trajectory)
+                    if on_trajectory is not None:
+                        on_trajectory(trajectory, scene, points)
+    return results
+
+
+class _progress:
+    """A rich progress bar over NBV steps, or nothing when disabled."""
+
+    def __init__(self, enabled: bool, total: int):
+        self.enabled = enabled
+        self.total = total
+        self.bar = None
+        self.task = None
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                       TimeElapsedColumn, TimeRemainingColumn)
+            self.bar = Progress(TextColumn("{task.description}"), BarColumn(),
+                                MofNCompleteColumn(), TimeElapsedColumn(),
+                                TimeRemainingColumn())
+            self.bar.start()
+            self.task = self.bar.add_task("evaluation", total=self.total)
+        return self.advance
+
+    def advance(self, description: str | None = None):
+        if self.bar is None:
+            return
+        if description is not None:
+            self.bar.update(self.task, description=description)
+        else:
+            self.bar.advance(self.task)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.stop()
+        return False
