@@ -1,0 +1,12 @@
+# @package _global_
+# task=evaluate: fly the baselines (and later MACARONS) with ground-truth
+# coverage. Sizes (points, steps, starts, voxels) come from the preset's
+# `evaluation:` section; this file sets the protocol choices.
+task_name: evaluate
+# Which policies to run, in report order: a name, a comma-separated string or
+# a list, e.g. `policy=random` or `policy=[random,oracle]`.
+policy: [random, volumetric, oracle]
+evaluation:
+  # visibility: frustum + range + depth test; backprojection: the authors' protocol.
+  variant: visibility
+  write_trajectories: true
