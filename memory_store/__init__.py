@@ -1,0 +1,26 @@
+"""The shared Zarr memory: schema, one writer per explorer, the learner's sampler, checks."""
+
+from memory_store.batch import Batch, BatchIds, RaggedArray, SamplingKind
+from memory_store.check import CheckReport, check
+from memory_store.config import MemoryConfig
+from memory_store.errors import (
+    DamagedStoreError,
+    MemoryStoreError,
+    NotAStoreError,
+    RecordError,
+    SampleTimeout,
+    StoreMismatchError,
+    WriterStateError,
+)
+from memory_store.records import StepRecord, TrajectoryMeta
+from memory_store.sampler import MemorySampler
+from memory_store.schema import ArraySpec, Codec, Schema, StoreSettings
+from memory_store.store import ExplorerStats, MemoryStore
+from memory_store.writer import MemoryWriter
+
+__all__ = [
+    "ArraySpec", "Batch", "BatchIds", "CheckReport", "Codec", "DamagedStoreError", "ExplorerStats",
+    "MemoryConfig", "MemorySampler", "MemoryStore", "MemoryStoreError", "MemoryWriter", "NotAStoreError",
+    "RaggedArray", "RecordError", "SampleTimeout", "SamplingKind", "Schema", "StepRecord", "StoreMismatchError",
+    "StoreSettings", "TrajectoryMeta", "WriterStateError", "check",
+]

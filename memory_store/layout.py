@@ -1,0 +1,122 @@
+"""Names and fixed tables of the on-disk layout (no I/O here).
+
+<root>/                       attrs["macarons_memory"]: layout version, schema, settings
+  explorer_000/
+    _commit   (K, 5) int64    one row per slot: the commit markers, written last
+    slot_00/ .. slot_{K-1}/   attrs: trajectory meta (scene, seed, ...)
+      _steps  (S, 4 + G) int64  per step: explorer_id, trajectory, step,
+                                weights_version, end offset of each append group
+      <schema arrays>
+
+The commit table lives apart from the data it guards. It is one chunk per
+explorer, written whole (an atomic file replace on local stores) by that
+explorer's writer only, so a reader gets every slot's marker in one read.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+
+import numpy as np
+from zarr.codecs import BloscCodec, TransposeCodec, ZstdCodec
+from zarr.codecs import Delta as DeltaCodec
+
+from memory_store.schema import ArraySpec, StoreSettings
+
+STAMP_KEY = "macarons_memory"
+COMMIT = "_commit"
+STEPS = "_steps"
+
+# Columns of the commit table.
+GENERATION = 0  # times the slot was opened; bumped BEFORE any data of a new trajectory is written
+TRAJECTORY = 1  # trajectory id held by the slot (-1: never used)
+COMMITTED = 2  # steps whose data is complete and visible
+COMPLETE = 3  # 1 once end_trajectory() was called
+BEGIN_WEIGHTS = 4  # weights version when the trajectory began (frame 0)
+COMMIT_COLUMNS = 5
+
+# Columns of a slot's step table; append-group end offsets follow.
+STEP_EXPLORER, STEP_TRAJECTORY, STEP_INDEX, STEP_WEIGHTS = 0, 1, 2, 3
+STEP_FIXED_COLUMNS = 4
+
+DEFAULT_APPEND_CHUNK_ROWS = 4096
+
+
+@contextlib.contextmanager
+def quiet_numcodecs():
+    """Silence zarr's note that numcodecs codecs (our delta predictor) are outside the zarr 3
+    spec: this store is read by this package only."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Numcodecs codecs are not in the Zarr version 3")
+        yield
+
+
+def explorer_name(explorer_id: int) -> str:
+    return f"explorer_{explorer_id:03d}"
+
+
+def parse_explorer_name(name: str) -> int | None:
+    prefix = "explorer_"
+    if name.startswith(prefix) and name[len(prefix):].isdigit():
+        return int(name[len(prefix):])
+    return None
+
+
+def slot_name(slot: int) -> str:
+    return f"slot_{slot:02d}"
+
+
+def empty_commit_table(slots: int) -> np.ndarray:
+    table = np.zeros((slots, COMMIT_COLUMNS), dtype=np.int64)
+    table[:, TRAJECTORY] = -1
+    return table
+
+
+def array_shape(spec: ArraySpec, settings: StoreSettings) -> tuple[int, ...]:
+    if spec.kind == "slot":
+        return spec.row_shape
+    rows = {
+        "frame": settings.frames_per_slot,
+        "step": settings.steps_per_trajectory,
+        "append": spec.capacity,
+    }[spec.kind]
+    return (rows, *spec.row_shape)
+
+
+def array_chunks(spec: ArraySpec, settings: StoreSettings) -> tuple[int, ...]:
+    shape = array_shape(spec, settings)
+    if spec.kind in ("frame", "step"):
+        return (1, *spec.row_shape)
+    default = shape[0] if spec.kind == "slot" else DEFAULT_APPEND_CHUNK_ROWS
+    rows = min(spec.chunk_rows or default, shape[0])
+    return (rows, *shape[1:])
+
+
+def zarr_codecs(spec: ArraySpec) -> tuple[list, list]:
+    """(filters, compressors) for zarr.create_array from the spec's codec."""
+    codec = spec.codec
+    filters: list = []
+    if codec.transpose is not None:
+        # Row axes are permuted; the leading row axis (if any) stays first.
+        lead = 0 if spec.kind == "slot" else 1
+        order = tuple(range(lead)) + tuple(lead + i for i in codec.transpose)
+        filters.append(TransposeCodec(order=order))
+    if codec.predictor == "delta":
+        with quiet_numcodecs():
+            filters.append(DeltaCodec(dtype=spec.np_dtype.str))
+    if codec.compressor == "none":
+        compressors: list = []
+    elif codec.compressor == "zstd":
+        compressors = [ZstdCodec(level=codec.level)]
+    else:
+        cname = codec.compressor.split("-", 1)[1]
+        compressors = [
+            BloscCodec(
+                cname=cname,
+                clevel=min(codec.level, 9),
+                shuffle=codec.shuffle,
+                typesize=spec.np_dtype.itemsize,
+            )
+        ]
+    return filters, compressors

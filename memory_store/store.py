@@ -1,0 +1,203 @@
+"""Creating and opening a memory store: the stamp, its comparison with the run, explorer groups."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+from zarr.abc.store import Store
+from zarr.storage import LocalStore
+
+from memory_store import layout
+from memory_store.errors import DamagedStoreError, NotAStoreError, StoreMismatchError
+from memory_store.schema import (
+    LAYOUT_VERSION,
+    Schema,
+    StoreSettings,
+    differences,
+    schema_differences,
+)
+
+StoreURL = str | Path | Store
+
+
+def _describe(url: StoreURL) -> str:
+    return str(url) if not isinstance(url, Store) else f"<{type(url).__name__}>"
+
+
+def _resolve(url: StoreURL, read_only: bool) -> Store | str:
+    """A zarr store for a URL: local paths (the default) get a LocalStore (atomic writes)."""
+    if isinstance(url, Store):
+        return url
+    text = os.fspath(url)
+    if "://" not in text:
+        return LocalStore(text, read_only=read_only)
+    if text.startswith("file://"):
+        # fsspec's local file system writes in place; LocalStore replaces files atomically,
+        # which readers of a live store rely on.
+        return LocalStore(text[len("file://"):], read_only=read_only)
+    return text
+
+
+class MemoryStore:
+    """An opened memory store. Cheap to open; reopen it in every process that uses it.
+
+    url: what it was opened from; schema, settings: what it is stamped with; root: the zarr group.
+    """
+
+    def __init__(self, url: StoreURL, root: zarr.Group, schema: Schema, settings: StoreSettings):
+        self.url = url
+        self.root = root
+        self.schema = schema
+        self.settings = settings
+
+    # ---- creation and opening -------------------------------------------------------------
+    @classmethod
+    def create(cls, url: StoreURL, schema: Schema, settings: StoreSettings, overwrite: bool = False) -> "MemoryStore":
+        """Make a new, empty store at url. Refuses a non-empty location unless overwrite."""
+        store = _resolve(url, read_only=False)
+        try:
+            root = zarr.open_group(store, mode="w" if overwrite else "w-", zarr_format=3)
+        except (FileExistsError, zarr.errors.ContainsGroupError, zarr.errors.ContainsArrayError) as err:
+            raise NotAStoreError(
+                f"cannot create a memory store at {_describe(url)}: something is already there "
+                f"(open it with MemoryStore.open, or pass overwrite=True to replace it)"
+            ) from err
+        root.attrs[layout.STAMP_KEY] = {
+            "layout_version": LAYOUT_VERSION,
+            "schema": schema.to_json(),
+            "settings": settings.to_json(),
+        }
+        return cls(url, root, schema, settings)
+
+    @classmethod
+    def open(
+        cls,
+        url: StoreURL,
+        expected_schema: Schema | None = None,
+        expected_settings: StoreSettings | None = None,
+        read_only: bool = False,
+    ) -> "MemoryStore":
+        """Open an existing store; refuse it, listing every difference, if it does not match."""
+        where = _describe(url)
+        store = _resolve(url, read_only=read_only)
+        if isinstance(store, LocalStore) and not Path(store.root).exists():
+            raise NotAStoreError(f"no memory store at {where}: the path does not exist")
+        try:
+            root = zarr.open_group(store, mode="r" if read_only else "r+", zarr_format=3)
+            stamp = root.attrs.get(layout.STAMP_KEY)
+        except (FileNotFoundError, zarr.errors.GroupNotFoundError, KeyError) as err:
+            raise NotAStoreError(f"no memory store at {where}: no zarr group there ({err})") from err
+        except Exception as err:  # a corrupt zarr.json surfaces as many different errors
+            raise DamagedStoreError(f"memory store at {where} is damaged: its root metadata cannot be read ({err!r})") from err
+        if stamp is None:
+            raise NotAStoreError(f"{where} is a zarr group but not a memory store (no '{layout.STAMP_KEY}' attribute)")
+        try:
+            layout_version = int(stamp["layout_version"])
+            schema = Schema.from_json(stamp["schema"])
+            settings = StoreSettings.from_json(stamp["settings"])
+        except Exception as err:
+            raise DamagedStoreError(f"memory store at {where} is damaged: its stamp cannot be parsed ({err!r})") from err
+        diffs: list[str] = []
+        if layout_version != LAYOUT_VERSION:
+            diffs.append(f"layout_version: store has {layout_version}, this code writes {LAYOUT_VERSION}")
+        if expected_schema is not None:
+            diffs.extend(schema_differences(schema, expected_schema))
+        if expected_settings is not None:
+            diffs.extend(differences(settings.to_json(), expected_settings.to_json(), "settings"))
+        if diffs:
+            raise StoreMismatchError(where, diffs)
+        return cls(url, root, schema, settings)
+
+    @classmethod
+    def open_or_create(cls, url: StoreURL, schema: Schema, settings: StoreSettings) -> "MemoryStore":
+        """Open the store at url if there is one (it must match), else create it."""
+        try:
+            return cls.open(url, schema, settings)
+        except NotAStoreError:
+            if isinstance(url, (str, Path)) and "://" not in os.fspath(url) and Path(url).exists() and any(Path(url).iterdir()):
+                raise
+            return cls.create(url, schema, settings)
+
+    # ---- navigation -------------------------------------------------------------------------
+    def explorer_ids(self) -> list[int]:
+        """Explorers that have a group in the store, sorted."""
+        ids = []
+        for name in self.root.group_keys():
+            explorer = layout.parse_explorer_name(name)
+            if explorer is not None:
+                ids.append(explorer)
+        return sorted(ids)
+
+    def explorer_group(self, explorer_id: int) -> zarr.Group:
+        name = layout.explorer_name(explorer_id)
+        try:
+            return zarr.open_group(self.root.store, path=f"{self._prefix}{name}", mode="r")
+        except Exception as err:
+            raise DamagedStoreError(f"memory store at {_describe(self.url)}: group {name} cannot be opened ({err!r})") from err
+
+    @property
+    def _prefix(self) -> str:
+        path = self.root.path
+        return f"{path}/" if path else ""
+
+    def open_array(self, path: str, mode: str = "r") -> zarr.Array:
+        """Open the array at path (relative to the root) with a clear error if it is missing or damaged."""
+        try:
+            with layout.quiet_numcodecs():
+                return zarr.open_array(self.root.store, path=f"{self._prefix}{path}", mode=mode, zarr_format=3)
+        except Exception as err:
+            raise DamagedStoreError(f"memory store at {_describe(self.url)}: array {path} cannot be opened ({err!r})") from err
+
+    def read_commit_table(self, explorer_id: int) -> np.ndarray:
+        """(K, 5) int64 commit markers of one explorer (see layout); never-used slots have trajectory -1."""
+        path = f"{layout.explorer_name(explorer_id)}/{layout.COMMIT}"
+        table = self.open_array(path)[...]
+        if table.shape != (self.settings.slots_per_explorer, layout.COMMIT_COLUMNS):
+            raise DamagedStoreError(f"memory store at {_describe(self.url)}: {path} has shape {table.shape}")
+        return table
+
+    def stats(self) -> dict[int, "ExplorerStats"]:
+        """Trajectories, committed steps and stored bytes per explorer."""
+        out = {}
+        for explorer in self.explorer_ids():
+            table = self.read_commit_table(explorer)
+            used = table[:, layout.TRAJECTORY] >= 0
+            out[explorer] = ExplorerStats(
+                explorer_id=explorer,
+                trajectories=int(used.sum()),
+                complete_trajectories=int((used & (table[:, layout.COMPLETE] == 1)).sum()),
+                committed_steps=int(table[used, layout.COMMITTED].sum()),
+                newest_trajectory=int(table[:, layout.TRAJECTORY].max()),
+                stored_bytes=self.stored_bytes(layout.explorer_name(explorer)),
+            )
+        return out
+
+    def stored_bytes(self, prefix: str = "") -> int:
+        """Bytes of every stored object under prefix (the whole store by default)."""
+        try:
+            return int(zarr.core.sync.sync(self.root.store.getsize_prefix(f"{self._prefix}{prefix}")))
+        except Exception:
+            if isinstance(self.root.store, LocalStore):
+                base = Path(self.root.store.root) / self._prefix / prefix
+                return sum(p.stat().st_size for p in base.rglob("*") if p.is_file())
+            raise
+
+
+@dataclass(frozen=True)
+class ExplorerStats:
+    """What one explorer holds in the store (retention: at most K trajectories)."""
+
+    explorer_id: int
+    trajectories: int
+    complete_trajectories: int
+    committed_steps: int
+    newest_trajectory: int
+    stored_bytes: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)

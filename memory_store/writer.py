@@ -1,0 +1,269 @@
+"""The one writer of an explorer's group: a ring of K trajectory slots, commit markers written last."""
+
+from __future__ import annotations
+
+import json
+from typing import Mapping
+
+import numpy as np
+import zarr
+
+from memory_store import layout
+from memory_store.errors import DamagedStoreError, RecordError, WriterStateError
+from memory_store.records import StepRecord, TrajectoryMeta
+from memory_store.schema import ArraySpec
+from memory_store.store import MemoryStore
+
+
+def _conform(spec: ArraySpec, value, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """value as spec's dtype with the given shape, or a RecordError naming the array."""
+    array = np.asarray(value)
+    if array.shape != shape:
+        raise RecordError(f"{what} '{spec.name}': shape {array.shape}, expected {shape}")
+    target = spec.np_dtype
+    if array.dtype != target:
+        # Same-kind casts only (float32 depth -> float16 is fine, float -> uint8 is refused)
+        # so a caller cannot silently store a wrongly scaled image.
+        if not np.can_cast(array.dtype, target, casting="same_kind"):
+            raise RecordError(f"{what} '{spec.name}': dtype {array.dtype} cannot be stored as {target}")
+        array = array.astype(target)
+    return np.ascontiguousarray(array)
+
+
+def _check_names(given: Mapping, specs: tuple[ArraySpec, ...], what: str) -> None:
+    expected = {s.name for s in specs}
+    missing, extra = sorted(expected - set(given)), sorted(set(given) - expected)
+    if missing or extra:
+        raise RecordError(f"{what}: missing arrays {missing}, unknown arrays {extra}")
+
+
+class MemoryWriter:
+    """Writes the trajectories of one explorer into slots explorer_XXX/slot_{t mod K}.
+
+    Only one MemoryWriter may exist per explorer at a time (it is the only writer of its
+    group). Opening one on a group that already holds trajectories continues the ring:
+    the next trajectory id is one more than the newest stored, and trajectories that were
+    cut off stay readable up to their last committed step.
+    """
+
+    def __init__(self, store: MemoryStore, explorer_id: int):
+        if not isinstance(explorer_id, (int, np.integer)) or explorer_id < 0:
+            raise ValueError(f"explorer_id must be an int >= 0, got {explorer_id!r}")
+        self.store = store
+        self.explorer_id = int(explorer_id)
+        self.schema = store.schema
+        self.settings = store.settings
+        self._group_name = layout.explorer_name(self.explorer_id)
+        self._group = self._open_or_create_group()
+        self._commit_array = self._group[layout.COMMIT]
+        self._table = self._read_table()
+        self._arrays: dict[str, zarr.Array] = {}
+        self._slot: int | None = None
+        self._trajectory: int | None = None
+        self._ends: np.ndarray = np.zeros(len(self.schema.append_groups), dtype=np.int64)
+        self._capacity = {
+            g: next(a.capacity for a in self.schema.of_kind("append") if a.append_group == g)
+            for g in self.schema.append_groups
+        }
+
+    # ---- state ----------------------------------------------------------------------------
+    @property
+    def trajectory(self) -> int | None:
+        """Id of the open trajectory (None when none is open)."""
+        return self._trajectory
+
+    @property
+    def slot(self) -> int | None:
+        return self._slot
+
+    @property
+    def committed_steps(self) -> int:
+        return 0 if self._slot is None else int(self._table[self._slot, layout.COMMITTED])
+
+    @property
+    def next_trajectory(self) -> int:
+        return int(self._table[:, layout.TRAJECTORY].max()) + 1
+
+    # ---- the three calls ------------------------------------------------------------------
+    def begin_trajectory(
+        self,
+        meta: TrajectoryMeta,
+        slot_arrays: Mapping[str, np.ndarray],
+        frame0: Mapping[str, np.ndarray],
+    ) -> int:
+        """Open the next slot of the ring for a new trajectory; returns its trajectory id.
+
+        slot_arrays: name -> row_shape for every array of kind "slot".
+        frame0: name -> row_shape for every array of kind "frame" (the start frame).
+        An open trajectory that was not ended stays as it is (cut, readable up to its commits).
+        """
+        if meta.explorer_id != self.explorer_id:
+            raise RecordError(f"trajectory meta of explorer {meta.explorer_id} given to the writer of explorer {self.explorer_id}")
+        try:
+            attrs = json.loads(json.dumps({
+                "scene": str(meta.scene), "seed": int(meta.seed),
+                "weights_version": int(meta.weights_version), "extra": dict(meta.attrs),
+            }))
+        except (TypeError, ValueError) as err:
+            raise RecordError(f"trajectory meta is not JSON-serialisable: {err}") from err
+        _check_names(slot_arrays, self.schema.of_kind("slot"), "begin_trajectory slot_arrays")
+        _check_names(frame0, self.schema.of_kind("frame"), "begin_trajectory frame0")
+        slot_data = {s.name: _conform(s, slot_arrays[s.name], s.row_shape, "slot array") for s in self.schema.of_kind("slot")}
+        frame_data = {s.name: _conform(s, frame0[s.name], s.row_shape, "frame 0 of") for s in self.schema.of_kind("frame")}
+
+        trajectory = self.next_trajectory
+        slot = trajectory % self.settings.slots_per_explorer
+        # Invalidate first: from here on no reader accepts data read from this slot under
+        # its previous generation, whatever we overwrite next.
+        row = self._table[slot]
+        row[layout.GENERATION] += 1
+        row[layout.TRAJECTORY] = trajectory
+        row[layout.COMMITTED] = 0
+        row[layout.COMPLETE] = 0
+        row[layout.BEGIN_WEIGHTS] = int(meta.weights_version)
+        self._write_table()
+        self._slot, self._trajectory = slot, trajectory
+        self._ends[:] = 0
+
+        group = self._ensure_slot(slot)
+        group.attrs.update({"trajectory": trajectory, "generation": int(row[layout.GENERATION]), **attrs})
+        for name, data in slot_data.items():
+            self._arrays[name][...] = data
+        for name, data in frame_data.items():
+            self._arrays[name][0] = data
+        return trajectory
+
+    def write_step(self, record: StepRecord) -> None:
+        """Write one step's data, then its commit marker. A bad record writes nothing."""
+        if self._slot is None:
+            raise WriterStateError("write_step before begin_trajectory (or after end_trajectory)")
+        step = self.committed_steps
+        ids = (record.explorer_id, record.trajectory, record.step)
+        if ids != (self.explorer_id, self._trajectory, step):
+            raise WriterStateError(
+                f"step record for (explorer, trajectory, step) = {ids}, but the writer expects "
+                f"{(self.explorer_id, self._trajectory, step)}"
+            )
+        if step >= self.settings.steps_per_trajectory:
+            raise WriterStateError(f"trajectory {self._trajectory} already has all {step} steps")
+        n = self.settings.frames_per_step
+        schema = self.schema
+        _check_names(record.frames, schema.of_kind("frame"), f"step {step} frames")
+        _check_names(record.row, schema.of_kind("step"), f"step {step} row")
+        _check_names(record.append, schema.of_kind("append"), f"step {step} append")
+        frames = {s.name: _conform(s, record.frames[s.name], (n, *s.row_shape), "frames of") for s in schema.of_kind("frame")}
+        rows = {s.name: _conform(s, record.row[s.name], s.row_shape, "step row of") for s in schema.of_kind("step")}
+        appends: dict[str, np.ndarray] = {}
+        added = np.zeros_like(self._ends)
+        for g, group in enumerate(schema.append_groups):
+            members = [s for s in schema.of_kind("append") if s.append_group == group]
+            lengths = {np.shape(record.append[s.name])[0] if np.ndim(record.append[s.name]) else -1 for s in members}
+            if len(lengths) != 1 or -1 in lengths:
+                raise RecordError(f"step {step}: append group '{group}' got row counts {sorted(lengths)} across its arrays")
+            k = lengths.pop()
+            if self._ends[g] + k > self._capacity[group]:
+                raise RecordError(
+                    f"step {step}: append group '{group}' would hold {self._ends[g] + k} rows, "
+                    f"capacity is {self._capacity[group]}"
+                )
+            for s in members:
+                appends[s.name] = _conform(s, record.append[s.name], (k, *s.row_shape), "append rows of")
+            added[g] = k
+        weights_version = int(record.weights_version)
+
+        first = step * n + 1
+        for name, data in frames.items():
+            self._arrays[name][first:first + n] = data
+        for name, data in rows.items():
+            self._arrays[name][step] = data
+        for s in schema.of_kind("append"):
+            g = schema.append_groups.index(s.append_group)
+            start = int(self._ends[g])
+            if added[g]:
+                self._arrays[s.name][start:start + added[g]] = appends[s.name]
+        self._ends += added
+        step_row = np.concatenate([
+            np.array([self.explorer_id, self._trajectory, step, weights_version], dtype=np.int64), self._ends,
+        ])
+        self._arrays[layout.STEPS][step] = step_row
+        # The commit marker goes last: a reader that sees committed = step + 1 finds all of the above.
+        self._table[self._slot, layout.COMMITTED] = step + 1
+        self._write_table()
+
+    def end_trajectory(self) -> None:
+        """Mark the open trajectory complete; the slot stays readable until the ring reuses it."""
+        if self._slot is None:
+            raise WriterStateError("end_trajectory without an open trajectory")
+        self._table[self._slot, layout.COMPLETE] = 1
+        self._write_table()
+        self._slot = self._trajectory = None
+
+    # ---- internals ------------------------------------------------------------------------
+    def _open_or_create_group(self) -> zarr.Group:
+        root = self.store.root
+        K = self.settings.slots_per_explorer
+        if self._group_name not in set(root.group_keys()):
+            group = root.create_group(self._group_name, attributes={"explorer_id": self.explorer_id})
+            group.create_array(
+                layout.COMMIT, data=layout.empty_commit_table(K), chunks=(K, layout.COMMIT_COLUMNS), compressors=None,
+            )
+            return group
+        try:
+            group = root[self._group_name]
+            group[layout.COMMIT]
+        except Exception as err:
+            raise DamagedStoreError(
+                f"memory store at {self.store.url}: group {self._group_name} is damaged "
+                f"(its commit table {layout.COMMIT} cannot be opened: {err!r})"
+            ) from err
+        return group
+
+    def _read_table(self) -> np.ndarray:
+        try:
+            table = np.array(self._commit_array[...], dtype=np.int64)
+        except Exception as err:
+            raise DamagedStoreError(f"memory store at {self.store.url}: {self._group_name}/{layout.COMMIT} cannot be read ({err!r})") from err
+        if table.shape != (self.settings.slots_per_explorer, layout.COMMIT_COLUMNS):
+            raise DamagedStoreError(
+                f"memory store at {self.store.url}: {self._group_name}/{layout.COMMIT} has shape {table.shape}, "
+                f"expected {(self.settings.slots_per_explorer, layout.COMMIT_COLUMNS)}"
+            )
+        return table
+
+    def _write_table(self) -> None:
+        self._commit_array[...] = self._table
+
+    def _ensure_slot(self, slot: int) -> zarr.Group:
+        """The slot's group with every array preallocated; arrays that do not fit are remade."""
+        name = layout.slot_name(slot)
+        group = self._group.require_group(name)
+        try:
+            existing = set(group.array_keys())
+        except Exception:
+            existing = set()  # unreadable member metadata: every array is remade
+        arrays: dict[str, zarr.Array] = {}
+        wanted = [(spec.name, layout.array_shape(spec, self.settings), layout.array_chunks(spec, self.settings), spec.np_dtype, spec)
+                  for spec in self.schema.arrays]
+        step_cols = layout.STEP_FIXED_COLUMNS + len(self.schema.append_groups)
+        wanted.append((layout.STEPS, (self.settings.steps_per_trajectory, step_cols), (1, step_cols), np.dtype(np.int64), None))
+        for array_name, shape, chunks, dtype, spec in wanted:
+            with layout.quiet_numcodecs():
+                arrays[array_name] = self._fitting_array(group, existing, array_name, shape, chunks, dtype, spec)
+        self._arrays = arrays
+        return group
+
+    @staticmethod
+    def _fitting_array(group, existing, array_name, shape, chunks, dtype, spec) -> zarr.Array:
+        """The slot's array if its metadata fits the schema, else a freshly created one."""
+        if array_name in existing:
+            try:
+                array = group[array_name]
+                if array.shape == shape and array.chunks == chunks and array.dtype == dtype:
+                    return array
+            except Exception:
+                pass  # damaged metadata: remade below, the slot was invalidated already
+        filters, compressors = layout.zarr_codecs(spec) if spec is not None else ([], None)
+        return group.create_array(
+            array_name, shape=shape, chunks=chunks, dtype=dtype, filters=filters or None,
+            compressors=compressors or None, fill_value=0, overwrite=True,
+        )
