@@ -1,12 +1,84 @@
-"""Entry point: compose the Hydra config and dispatch the task."""
+"""Entry point: compose the Hydra config, validate it, dispatch the task.
+
+Wiring only: each task's body lives in its room (evaluation/task.py for
+``task=evaluate``). Configuration is read here, once, into the rooms' typed
+config objects; an invalid value stops the run with a message naming the key
+and a non-zero exit status, before any scene is loaded.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 import hydra
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
+
+from conf_errors import ConfigError
+
+EXIT_BAD_CONFIG = 2
+EXIT_BAD_INPUT = 3
+
+
+def run_dir_of(cfg: DictConfig) -> Path:
+    """``run_dir`` when set, else Hydra's output folder for this job."""
+    if cfg.get("run_dir"):
+        return Path(str(cfg.run_dir)).expanduser().resolve()
+    from hydra.core.hydra_config import HydraConfig
+
+    return Path(HydraConfig.get().runtime.output_dir)
+
+
+def _plain(node):
+    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+
+
+def evaluate_task(cfg: DictConfig) -> None:
+    from evaluation.config import EvaluationConfig
+    from scenes.config import ScenesConfig
+
+    if "evaluation" not in cfg:
+        raise ConfigError("evaluation", "section is missing (compose a preset)")
+    config = EvaluationConfig.from_dict(_plain(cfg.evaluation), policy=_plain(cfg.get("policy")),
+                                        seed=_plain(cfg.get("seed", 0)))
+    scenes_config = ScenesConfig.from_cfg(_plain(cfg))
+    run_dir = run_dir_of(cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+
+    from evaluation.task import run_task
+
+    run_task(scenes_config, config, run_dir)
+
+
+TASKS = {"evaluate": evaluate_task}
+
+
+def dispatch(cfg: DictConfig) -> int:
+    """Run the configured task; returns the process exit status."""
+    from scenes.mesh import MeshError
+
+    task_name = cfg.get("task_name")
+    if task_name not in TASKS:
+        print(f"config key 'task_name': task {task_name!r} is not available "
+              f"(available: {sorted(TASKS)})", file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    try:
+        TASKS[task_name](cfg)
+    except ConfigError as error:
+        print(f"invalid configuration: {error}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    except MeshError as error:
+        print(f"invalid scene input: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return 0
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> None:
-    raise SystemExit(f"task {cfg.task_name!r} is not available yet")
+    status = dispatch(cfg)
+    if status:
+        raise SystemExit(status)
 
 
 if __name__ == "__main__":

@@ -70,8 +70,8 @@ class CoverageConfig:
     n_points: ground-truth surface points per scene (paper 100,000).
     sensor_range: maximal z-depth a camera senses, fraction of the box diagonal.
     depth_tolerance: how far behind the depth surface a point may sit and
-      still count as visible, fraction of the box diagonal (a footprint of
-      ``pixel_slack`` pixels at the point's depth is added, for slanted faces).
+      still count as visible, fraction of the box diagonal; ``pixel_slack``
+      times the depth map's local slope per pixel is added, for slanted faces.
     cover_distance: the authors' variant's radius, fraction of the box diagonal.
     """
 

@@ -31,7 +31,7 @@ class CoverageLengths:
 
     sensor_range: maximal z-depth seen; depth_tolerance: slack of the depth
     test; cover_distance: radius of the backprojection variant; pixel_slack:
-    extra slack of the depth test, in pixel footprints at the point's depth.
+    extra slack of the depth test, in multiples of the local depth slope.
     """
 
     sensor_range: float
@@ -68,21 +68,74 @@ def in_view(points: np.ndarray, world_T_cam: np.ndarray, K: np.ndarray, height: 
     return inside, rows, cols, depth
 
 
+def depth_slope(depth_map: np.ndarray) -> np.ndarray:
+    """(H, W) local depth change per pixel, |dz/du| + |dz/dv|.
+
+    Each derivative is the smaller one-sided difference, so a depth
+    discontinuity (an occlusion edge) does not count as slope; a neighbour
+    that missed all geometry is ignored.
+    """
+    depth = depth_map.astype(np.float64)
+    hit = depth > 0
+
+    def one_axis(axis: int) -> np.ndarray:
+        forward = np.full(depth.shape, np.inf)
+        backward = np.full(depth.shape, np.inf)
+        difference = np.abs(np.diff(depth, axis=axis))
+        both = np.logical_and(np.take(hit, range(depth.shape[axis] - 1), axis=axis),
+                              np.take(hit, range(1, depth.shape[axis]), axis=axis))
+        difference[~both] = np.inf
+        if axis == 0:
+            forward[:-1], backward[1:] = difference, difference
+        else:
+            forward[:, :-1], backward[:, 1:] = difference, difference
+        smallest = np.minimum(forward, backward)
+        return np.where(np.isfinite(smallest), smallest, 0.0)
+
+    return one_axis(0) + one_axis(1)
+
+
+def nearest_surface(depth_map: np.ndarray, uv: np.ndarray):
+    """Smallest hit depth among the (up to) four pixel centres around each
+    continuous image position uv (N, 2), and whether any of them hit.
+
+    Taking the smallest makes the test conservative at occlusion edges: a
+    point within half a pixel of an occluder's edge (for instance on a face
+    seen edge-on, which covers less than a pixel) is judged hidden, as the
+    exact ray to it is, instead of borrowing the depth of the far side.
+    """
+    height, width = depth_map.shape
+    base_col = np.floor(uv[:, 0] - 0.5).astype(np.int64)
+    base_row = np.floor(uv[:, 1] - 0.5).astype(np.int64)
+    nearest = np.full(len(uv), np.inf)
+    for d_row in (0, 1):
+        for d_col in (0, 1):
+            rows = np.clip(base_row + d_row, 0, height - 1)
+            cols = np.clip(base_col + d_col, 0, width - 1)
+            depth = depth_map[rows, cols].astype(np.float64)
+            nearest = np.minimum(nearest, np.where(depth > 0, depth, np.inf))
+    return nearest, np.isfinite(nearest)
+
+
 def visible_points(points: np.ndarray, depth_map: np.ndarray, world_T_cam: np.ndarray,
                    K: np.ndarray, lengths: CoverageLengths) -> np.ndarray:
     """(N,) bool: which points (N, 3) a frame sees (visibility variant).
 
-    depth_map: (H, W) z-depth, 0 where no geometry was hit.
+    depth_map: (H, W) z-depth, 0 where no geometry was hit. A point in the
+    frustum and in range is seen when its z-depth is at most the nearest
+    surface around its image position (``nearest_surface``) plus a slack:
+    the absolute tolerance plus ``pixel_slack`` times the local depth slope,
+    since on a slanted surface the pixel centres measure depths up to a
+    pixel's worth of slope in front of the point.
     """
     height, width = depth_map.shape
+    uv, depth = project(points, world_T_cam, K)
     inside, rows, cols, depth = in_view(points, world_T_cam, K, height, width,
                                         lengths.sensor_range)
-    surface = depth_map[rows[inside], cols[inside]].astype(np.float64)
-    # A point that projects onto a pixel whose centre ray missed all geometry
-    # lies on a silhouette edge; it counts only when the pixel saw something.
-    footprint = depth[inside] / K[0, 0]
-    slack = lengths.depth_tolerance + lengths.pixel_slack * footprint
-    seen = (surface > 0) & (depth[inside] <= surface + slack)
+    surface, hit = nearest_surface(depth_map, uv[inside])
+    slope = depth_slope(depth_map)[rows[inside], cols[inside]]
+    slack = lengths.depth_tolerance + lengths.pixel_slack * slope
+    seen = hit & (depth[inside] <= surface + slack)
     visible = np.zeros(len(points), dtype=bool)
     visible[np.flatnonzero(inside)[seen]] = True
     return visible

@@ -59,7 +59,7 @@ def trajectory_filename(trajectory: Trajectory) -> str:
 
 
 def trajectory_record(trajectory: Trajectory, scene, config: EvaluationConfig,
-                      n_points: int) -> dict:
+                      n_points: int, scene_entry: dict | None = None) -> dict:
     """The JSON content of one trajectory file (docs/evaluation.md)."""
     lengths = CoverageLengths.from_config(config.coverage, scene.box.diagonal)
     frames = []
@@ -76,7 +76,8 @@ def trajectory_record(trajectory: Trajectory, scene, config: EvaluationConfig,
         frames.append(entry)
     return {
         "format": TRAJECTORY_FORMAT,
-        "scene": {"name": scene.name, **scene.description()},
+        "scene": scene_entry if scene_entry is not None
+        else {"name": scene.name, **scene.description()},
         "image": {"height": int(scene.height), "width": int(scene.width),
                   "fov_deg": float(scene.fov_deg), "K": scene.K},
         "camera_convention": CAMERA_CONVENTION,
@@ -106,10 +107,10 @@ def trajectory_record(trajectory: Trajectory, scene, config: EvaluationConfig,
 
 
 def write_trajectory(folder: Path, trajectory: Trajectory, scene, config: EvaluationConfig,
-                     n_points: int) -> Path:
+                     n_points: int, scene_entry: dict | None = None) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / trajectory_filename(trajectory)
-    _write_json(path, trajectory_record(trajectory, scene, config, n_points))
+    _write_json(path, trajectory_record(trajectory, scene, config, n_points, scene_entry))
     return path
 
 
