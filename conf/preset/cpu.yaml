@@ -14,3 +14,11 @@ evaluation:
   voxel_cells: 40
   ray_stride: 4
   progress: true
+
+# scenes room: every render's image size and field of view (short side), and the
+# approximate pose-grid size per scene (the paper's ~10,000-pose grid).
+camera:
+  height: 90
+  width: 160
+  fov_deg: 60.0
+  grid_poses: 10000

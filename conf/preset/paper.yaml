@@ -14,3 +14,11 @@ evaluation:
   voxel_cells: 64
   ray_stride: 4
   progress: true
+
+# scenes room: every render's image size and field of view (short side), and the
+# approximate pose-grid size per scene (REFERENCE.md: 456 x 256, fov 60, ~10,000 poses).
+camera:
+  height: 256
+  width: 456
+  fov_deg: 60.0
+  grid_poses: 10000

@@ -14,3 +14,11 @@ evaluation:
   voxel_cells: 16
   ray_stride: 4
   progress: false
+
+# scenes room: every render's image size and field of view (short side), and the
+# approximate pose-grid size per scene (coarse grid (2 x 2 x 2 positions at least) for fast tests).
+camera:
+  height: 36
+  width: 64
+  fov_deg: 60.0
+  grid_poses: 800

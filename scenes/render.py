@@ -1,0 +1,140 @@
+"""Ray-cast renderer: RGB (texture / colour lookup, Lambertian + ambient),
+z-depth and hit mask for one camera pose."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from scenes.camera import forward_vector, pixel_rays
+from scenes.raycast import SceneGeometry
+from scenes.types import Frame
+
+
+@dataclass(frozen=True)
+class Shading:
+    """Fixed lighting of every render.
+
+    sun_elevation_deg / sun_azimuth_deg: direction towards the sun, in the
+    scene's (elevation, azimuth) convention (scenes/camera.py).
+    ambient: share of the albedo seen in shadow, in [0, 1].
+    sky_rgb: colour of pixels where no ray hits.
+    """
+
+    sun_elevation_deg: float = 55.0
+    sun_azimuth_deg: float = 35.0
+    ambient: float = 0.35
+    sky_rgb: tuple[int, int, int] = (172, 200, 232)
+
+
+@lru_cache(maxsize=8)
+def _camera_rays(height: int, width: int, K_bytes: bytes) -> np.ndarray:
+    K = np.frombuffer(K_bytes, dtype=np.float64).reshape(3, 3)
+    return pixel_rays(height, width, K).reshape(-1, 3)
+
+
+class Renderer:
+    """Renders frames of one SceneGeometry; appearance tables are built once."""
+
+    def __init__(self, geometry: SceneGeometry, up_axis: str, shading: Shading = Shading()):
+        self.geometry = geometry
+        self.shading = shading
+        self.sun = forward_vector(shading.sun_elevation_deg, shading.sun_azimuth_deg, up_axis)
+        n_faces = len(geometry.triangles)
+        # Colour parts: per-face corner colours, interpolated by barycentrics.
+        # Textured parts: all images flattened into one texel table, so a
+        # frame's texture lookup is a single gather whatever the part count.
+        self.corner_colours = np.zeros((n_faces, 3, 3), dtype=np.float32)
+        self.face_uv = np.zeros((n_faces, 3, 2), dtype=np.float32)
+        self.face_textured = np.zeros(n_faces, dtype=bool)
+        self.face_texture_size = np.ones((n_faces, 2), dtype=np.int64)  # (h, w)
+        self.face_texel_offset = np.zeros(n_faces, dtype=np.int64)
+        texels, n_texels, offset = [], 0, 0
+        for part in geometry.mesh.parts:
+            faces = slice(offset, offset + len(part.faces))
+            offset += len(part.faces)
+            if part.texture is not None:
+                h, w = part.texture.shape[:2]
+                self.face_uv[faces] = part.uv[part.faces]
+                self.face_textured[faces] = True
+                self.face_texture_size[faces] = (h, w)
+                self.face_texel_offset[faces] = n_texels
+                texels.append(part.texture.reshape(-1, 3))
+                n_texels += h * w
+            elif part.vertex_colors is not None:
+                self.corner_colours[faces] = part.vertex_colors[part.faces]
+            else:
+                self.corner_colours[faces] = part.face_colors[:, None, :]
+        self.texels = np.concatenate(texels) if texels else np.zeros((1, 3), np.uint8)
+        self.any_colour_faces = bool((~self.face_textured).any())
+        self.face_sun = (geometry.face_normals @ self.sun).astype(np.float32)
+
+    def _albedo(self, face: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(M, 3) float32 colours of hit points (``take`` beats fancy indexing here)."""
+        u = u.astype(np.float32)
+        v = v.astype(np.float32)
+        w0 = 1.0 - u - v
+        albedo = np.empty((len(face), 3), dtype=np.float32)
+        textured = self.face_textured.take(face)
+        if self.any_colour_faces:
+            plain = np.flatnonzero(~textured)
+            c = self.corner_colours.reshape(-1, 9).take(face[plain], axis=0)
+            a, b, d = w0[plain, None], u[plain, None], v[plain, None]
+            albedo[plain] = a * c[:, 0:3] + b * c[:, 3:6] + d * c[:, 6:9]
+        rows = np.flatnonzero(textured) if self.any_colour_faces else slice(None)
+        f = face[rows]
+        if len(f):
+            corners = self.face_uv.reshape(-1, 6).take(f, axis=0)
+            a, b, d = w0[rows], u[rows], v[rows]
+            tex_u = a * corners[:, 0] + b * corners[:, 2] + d * corners[:, 4]
+            tex_v = a * corners[:, 1] + b * corners[:, 3] + d * corners[:, 5]
+            # uv repeats outside [0, 1]; v runs up the image (OBJ/trimesh convention).
+            tex_u -= np.floor(tex_u)
+            tex_v -= np.floor(tex_v)
+            size = self.face_texture_size.take(f, axis=0)
+            h, w = size[:, 0], size[:, 1]
+            col = np.minimum((tex_u * w).astype(np.int64), w - 1)
+            row = np.minimum(((1.0 - tex_v) * h).astype(np.int64), h - 1)
+            albedo[rows] = self.texels.take(self.face_texel_offset.take(f) + row * w + col, axis=0)
+        return albedo
+
+    def render(self, world_T_cam: np.ndarray, K: np.ndarray, height: int, width: int) -> Frame:
+        """One Frame (rgb, z-depth, mask) seen from world_T_cam with intrinsics K."""
+        world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
+        if world_T_cam.shape != (4, 4) or not np.all(np.isfinite(world_T_cam)):
+            raise ValueError(f"world_T_cam must be a finite 4x4 matrix, got shape {world_T_cam.shape}")
+        rays_cam = _camera_rays(height, width, np.ascontiguousarray(K, dtype=np.float64).tobytes())
+        directions = rays_cam @ world_T_cam[:3, :3].T
+        hits = self.geometry.intersect(world_T_cam[:3, 3], directions)
+        index = np.flatnonzero(hits.hit)
+        face = hits.face.take(index)
+        depth = np.zeros(height * width, dtype=np.float32)
+        # Camera-frame rays have z = 1, so the ray parameter is the z-depth.
+        depth[index] = hits.t.take(index)
+        rgb = np.empty((height * width, 3), dtype=np.uint8)
+        rgb[:] = self.shading.sky_rgb
+        if len(face):
+            albedo = self._albedo(face, hits.bary_u.take(index), hits.bary_v.take(index))
+            normals = self.geometry.face_normals.take(face, axis=0)
+            # Faces are lit from the side the camera sees (two-sided shading).
+            toward = np.einsum("mc,mc->m", normals, directions.take(index, axis=0)) > 0
+            lambert = self.face_sun.take(face)
+            lambert = np.clip(np.where(toward, -lambert, lambert), 0.0, 1.0)
+            light = self.shading.ambient + (1.0 - self.shading.ambient) * lambert
+            rgb[index] = np.clip(albedo * light[:, None] + 0.5, 0, 255).astype(np.uint8)
+        mask = np.zeros(height * width, dtype=bool)
+        mask[index] = True
+        return Frame(rgb=rgb.reshape(height, width, 3), depth=depth.reshape(height, width),
+                     mask=mask.reshape(height, width), world_T_cam=world_T_cam)
+
+    def hit_fractions(self, world_T_cams: np.ndarray, K: np.ndarray, height: int, width: int) -> np.ndarray:
+        """(P,) share of pixels hitting non-ground geometry, for P poses (cheap: no colour)."""
+        rays_cam = _camera_rays(height, width, np.ascontiguousarray(K, dtype=np.float64).tobytes())
+        world_T_cams = np.asarray(world_T_cams, dtype=np.float64).reshape(-1, 4, 4)
+        directions = np.einsum("rc,pkc->prk", rays_cam, world_T_cams[:, :3, :3]).reshape(-1, 3)
+        origins = np.repeat(world_T_cams[:, :3, 3], len(rays_cam), axis=0)
+        hits = self.geometry.intersect(origins, directions)
+        scene_hit = hits.hit & ~self.geometry.face_is_ground[np.maximum(hits.face, 0)]
+        return scene_hit.reshape(len(world_T_cams), -1).mean(axis=1)
