@@ -1,0 +1,230 @@
+"""Typed, validated sizes of the three networks (built once from a plain dict).
+
+All lengths (``d_min``, ``d_max``, ``tau``) are in NORMALISED units: the
+caller divides positions by a scene scale (the box diagonal), so nothing here
+depends on a scene's units. Image size is not part of these configs: every
+network is resolution-agnostic (the image comes from the ``camera:`` section).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+from conf_errors import ConfigError
+
+
+def _build(cls, d: Mapping[str, Any] | None, prefix: str):
+    """Instantiate a config dataclass from a dict, rejecting unknown keys."""
+    d = dict(d or {})
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ConfigError(f"{prefix}.{unknown[0]}", f"unknown key (known: {sorted(known)})")
+    values = {}
+    for f in fields(cls):
+        if f.name not in d:
+            continue
+        value = d[f.name]
+        if isinstance(f.default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(f"{prefix}.{f.name}", f"must be a boolean, got {value!r}")
+        elif isinstance(f.default, int):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{prefix}.{f.name}", f"must be an integer, got {value!r}")
+        elif isinstance(f.default, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{prefix}.{f.name}", f"must be a number, got {value!r}")
+            value = float(value)
+        elif isinstance(f.default, tuple):
+            if not isinstance(value, (list, tuple)) or not all(
+                isinstance(v, int) and not isinstance(v, bool) for v in value
+            ):
+                raise ConfigError(f"{prefix}.{f.name}", f"must be a list of integers, got {value!r}")
+            value = tuple(value)
+        values[f.name] = value
+    obj = cls(**values)
+    obj.validate(prefix)
+    return obj
+
+
+def _positive(prefix: str, name: str, value):
+    if not value > 0:
+        raise ConfigError(f"{prefix}.{name}", f"must be positive, got {value!r}")
+
+
+@dataclass(frozen=True)
+class DepthNetConfig:
+    """Depth network (cost volume + ResNet18-style U-Net) and its loss."""
+
+    encoder_width: int = 64          # channels of the stem / layer1 (ResNet18: 64)
+    decoder_channels: tuple = (16, 32, 64, 128, 256)
+    num_planes: int = 96             # depth planes of the cost volume
+    d_min: float = 0.001             # nearest plane / smallest depth (normalised units)
+    d_max: float = 1.5               # farthest plane / largest depth (normalised units)
+    num_sources: int = 2             # m previous frames in the cost volume
+    ssim_weight: float = 0.85        # photometric: w * (1 - SSIM)/2 + (1 - w) * L1
+    smoothness_weight: float = 0.001  # halved per scale
+    point_fraction: float = 0.05     # fraction of filtered pixels back-projected
+
+    def validate(self, prefix: str = "models.depth"):
+        for name in ("encoder_width", "num_planes", "num_sources", "d_min", "d_max"):
+            _positive(prefix, name, getattr(self, name))
+        if self.d_max <= self.d_min:
+            raise ConfigError(f"{prefix}.d_max", f"must exceed d_min={self.d_min}, got {self.d_max}")
+        if len(self.decoder_channels) != 5 or min(self.decoder_channels) <= 0:
+            raise ConfigError(f"{prefix}.decoder_channels",
+                              f"must be 5 positive integers, got {self.decoder_channels!r}")
+        if not 0.0 <= self.ssim_weight <= 1.0:
+            raise ConfigError(f"{prefix}.ssim_weight", f"must be in [0, 1], got {self.ssim_weight}")
+        if self.smoothness_weight < 0:
+            raise ConfigError(f"{prefix}.smoothness_weight", "must be >= 0")
+        if not 0.0 < self.point_fraction <= 1.0:
+            raise ConfigError(f"{prefix}.point_fraction",
+                              f"must be in (0, 1], got {self.point_fraction}")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None, prefix: str = "models.depth"):
+        return _build(cls, d, prefix)
+
+
+@dataclass(frozen=True)
+class HistoryConfig:
+    """Camera-history histogram bins and the spherical-harmonic degree."""
+
+    elevation_bins: int = 7
+    azimuth_bins: int = 14
+    sh_degrees: int = 8              # degrees 0 .. sh_degrees-1 -> sh_degrees**2 coefficients
+
+    @property
+    def num_bins(self) -> int:
+        return self.elevation_bins * self.azimuth_bins
+
+    @property
+    def num_coefficients(self) -> int:
+        return self.sh_degrees ** 2
+
+    def validate(self, prefix: str = "models.history"):
+        for name in ("elevation_bins", "azimuth_bins", "sh_degrees"):
+            _positive(prefix, name, getattr(self, name))
+        if self.sh_degrees > 12:
+            raise ConfigError(f"{prefix}.sh_degrees", f"must be <= 12, got {self.sh_degrees}")
+
+    @classmethod
+    def from_dict(cls, d, prefix: str = "models.history"):
+        return _build(cls, d, prefix)
+
+
+@dataclass(frozen=True)
+class OccupancyNetConfig:
+    """Volume occupancy network: kNN self-attention at several scales."""
+
+    k: int = 16                      # neighbours per scale
+    num_scales: int = 3
+    downsample: int = 4              # each coarser scale keeps 1/downsample of the points
+    surface_points: int = 100000     # cap of the finest scale (order-free random subset)
+    local_width: int = 128
+    local_heads: int = 4
+    local_layers: int = 2            # self-attention layers per scale
+    global_points: int = 2048        # random surface points for the global feature
+    global_width: int = 128
+    point_width: int = 64            # embedding of the query point
+    history_width: int = 64          # embedding of the camera-history feature
+    head_width: int = 256
+    head_layers: int = 3
+    sh_degrees: int = 8              # must match models.history.sh_degrees
+    knn_chunk: int = 4096            # queries per cdist/topk chunk (memory bound)
+
+    @property
+    def history_features(self) -> int:
+        return self.sh_degrees ** 2
+
+    def validate(self, prefix: str = "models.occupancy"):
+        for f in fields(self):
+            _positive(prefix, f.name, getattr(self, f.name))
+        if self.downsample < 2 and self.num_scales > 1:
+            raise ConfigError(f"{prefix}.downsample", "must be >= 2 with several scales")
+        if self.local_width % self.local_heads:
+            raise ConfigError(f"{prefix}.local_width",
+                              f"must be divisible by local_heads={self.local_heads}")
+        if self.global_width % self.local_heads:
+            raise ConfigError(f"{prefix}.global_width",
+                              f"must be divisible by local_heads={self.local_heads}")
+
+    @classmethod
+    def from_dict(cls, d, prefix: str = "models.occupancy"):
+        return _build(cls, d, prefix)
+
+
+@dataclass(frozen=True)
+class CoverageNetConfig:
+    """Surface coverage gain network and the coverage-gain estimate."""
+
+    width: int = 256
+    heads: int = 4
+    layers: int = 3
+    ffn_width: int = 320
+    sh_degrees: int = 8              # must match models.history.sh_degrees
+    num_samples: int = 2048          # N points drawn per candidate camera
+    occupancy_threshold: float = 0.1  # proxies below this do not count in V_c nor get drawn
+    tau: float = 0.2                 # l(c;p) = 1 if d <= tau else (tau/d)^2 (normalised units)
+
+    @property
+    def num_coefficients(self) -> int:
+        return self.sh_degrees ** 2
+
+    def validate(self, prefix: str = "models.coverage"):
+        for name in ("width", "heads", "layers", "ffn_width", "sh_degrees", "num_samples", "tau"):
+            _positive(prefix, name, getattr(self, name))
+        if self.width % self.heads:
+            raise ConfigError(f"{prefix}.width", f"must be divisible by heads={self.heads}")
+        if not 0.0 <= self.occupancy_threshold < 1.0:
+            raise ConfigError(f"{prefix}.occupancy_threshold",
+                              f"must be in [0, 1), got {self.occupancy_threshold}")
+
+    @classmethod
+    def from_dict(cls, d, prefix: str = "models.coverage"):
+        return _build(cls, d, prefix)
+
+
+@dataclass(frozen=True)
+class ModelsConfig:
+    """The whole ``models:`` section of a preset."""
+
+    depth: DepthNetConfig
+    occupancy: OccupancyNetConfig
+    coverage: CoverageNetConfig
+    history: HistoryConfig
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None, prefix: str = "models"):
+        d = dict(d or {})
+        parts = {"depth": DepthNetConfig, "occupancy": OccupancyNetConfig,
+                 "coverage": CoverageNetConfig, "history": HistoryConfig}
+        unknown = sorted(set(d) - set(parts))
+        if unknown:
+            raise ConfigError(f"{prefix}.{unknown[0]}", f"unknown key (known: {sorted(parts)})")
+        built = {}
+        for name, part in parts.items():
+            sub = d.get(name)
+            if sub is not None and not isinstance(sub, Mapping):
+                raise ConfigError(f"{prefix}.{name}", f"must be a mapping, got {type(sub).__name__}")
+            built[name] = part.from_dict(sub, f"{prefix}.{name}")
+        history = built["history"]
+        for name in ("occupancy", "coverage"):
+            if built[name].sh_degrees != history.sh_degrees:
+                raise ConfigError(
+                    f"{prefix}.{name}.sh_degrees",
+                    f"must equal {prefix}.history.sh_degrees={history.sh_degrees}, "
+                    f"got {built[name].sh_degrees}")
+        return cls(**built)
+
+    @classmethod
+    def from_cfg(cls, cfg) -> "ModelsConfig":
+        """From a composed Hydra/OmegaConf root config (reads only ``models``)."""
+        try:
+            from omegaconf import OmegaConf
+            section = OmegaConf.to_container(cfg.models, resolve=True)
+        except (ImportError, ValueError, AttributeError):
+            section = dict(cfg["models"])
+        return cls.from_dict(section)
