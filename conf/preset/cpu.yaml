@@ -22,3 +22,46 @@ camera:
   width: 160
   fov_deg: 60.0
   grid_poses: 10000
+
+# models room: network sizes. Lengths (d_min, d_max, tau) are in normalised units
+# (scene lengths divided by the box diagonal); image size comes from `camera:`.
+models:
+  depth:
+    encoder_width: 32
+    decoder_channels: [16, 16, 32, 64, 128]
+    num_planes: 48
+    d_min: 0.005
+    d_max: 1.0
+    num_sources: 2
+    ssim_weight: 0.85
+    smoothness_weight: 0.001
+    point_fraction: 0.05
+  history:
+    elevation_bins: 7
+    azimuth_bins: 14
+    sh_degrees: 8
+  occupancy:
+    k: 16
+    num_scales: 3
+    downsample: 4
+    surface_points: 8192
+    local_width: 32
+    local_heads: 2
+    local_layers: 1
+    global_points: 512
+    global_width: 32
+    point_width: 32
+    history_width: 32
+    head_width: 64
+    head_layers: 3
+    sh_degrees: 8
+    knn_chunk: 4096
+  coverage:
+    width: 64
+    heads: 4
+    layers: 3
+    ffn_width: 128
+    num_samples: 128
+    sh_degrees: 8
+    occupancy_threshold: 0.1
+    tau: 0.1

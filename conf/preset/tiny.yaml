@@ -22,3 +22,46 @@ camera:
   width: 64
   fov_deg: 60.0
   grid_poses: 800
+
+# models room: network sizes. Lengths (d_min, d_max, tau) are in normalised units
+# (scene lengths divided by the box diagonal); image size comes from `camera:`.
+models:
+  depth:
+    encoder_width: 16
+    decoder_channels: [8, 16, 16, 32, 64]
+    num_planes: 16
+    d_min: 0.01
+    d_max: 1.0
+    num_sources: 2
+    ssim_weight: 0.85
+    smoothness_weight: 0.001
+    point_fraction: 0.05
+  history:
+    elevation_bins: 7
+    azimuth_bins: 14
+    sh_degrees: 8
+  occupancy:
+    k: 8
+    num_scales: 3
+    downsample: 4
+    surface_points: 2048
+    local_width: 16
+    local_heads: 2
+    local_layers: 1
+    global_points: 256
+    global_width: 16
+    point_width: 16
+    history_width: 16
+    head_width: 32
+    head_layers: 3
+    sh_degrees: 8
+    knn_chunk: 4096
+  coverage:
+    width: 32
+    heads: 2
+    layers: 2
+    ffn_width: 64
+    num_samples: 64
+    sh_degrees: 8
+    occupancy_threshold: 0.1
+    tau: 0.1
