@@ -144,9 +144,11 @@ def draw_items(
     batch_size: int,
     frames_per_step: int,
     with_newest: bool = True,
+    have_newest: frozenset[int] = frozenset(),
 ) -> list[tuple[SlotView, int, bool]]:
-    """(slot, step-or-frame, is_newest) for a batch: the newest item of each explorer, then
-    uniform draws (with replacement) over every committed item of every slot."""
+    """(slot, step-or-frame, is_newest) for a batch: the newest item of each explorer (but
+    those in have_newest), then uniform draws (with replacement) over every committed item
+    of every slot."""
     counts = np.array([item_count(kind, v.committed, frames_per_step) for v in views], dtype=np.int64)
     total = int(counts.sum())
     if total == 0 or batch_size <= 0:
@@ -155,6 +157,8 @@ def draw_items(
     if with_newest:
         newest: dict[int, SlotView] = {}
         for view, count in zip(views, counts):
+            if view.explorer_id in have_newest:
+                continue
             if count and (view.explorer_id not in newest or view.trajectory > newest[view.explorer_id].trajectory):
                 newest[view.explorer_id] = view
         chosen = sorted(newest)

@@ -153,11 +153,9 @@ class MemorySampler:
         while True:
             views = self.committed_views()
             missing = batch_size - len(accepted)
-            have_newest = {v.explorer_id for v, _, newest, _ in accepted if newest}
-            items = draw_items(rng, kind, views, missing, self._n, self.with_newest)
-            # A retry after a discarded read only tops the batch up; it does not add a second newest.
-            items = [it for it in items if not (it[2] and it[0].explorer_id in have_newest)]
-            items = items[:missing]
+            # A retry after a discarded read tops the batch up without a second newest item.
+            have_newest = frozenset(v.explorer_id for v, _, newest, _ in accepted if newest)
+            items = draw_items(rng, kind, views, missing, self._n, self.with_newest, have_newest)
             if items:
                 read = [(view, index, newest, self._read_item(kind, view, index)) for view, index, newest in items]
                 fresh = {e: self._read_commit_table(e) for e in {v.explorer_id for v, *_ in read}}
