@@ -122,22 +122,23 @@ def choose_start_poses(renderer: Renderer, grid: PoseGrid, camera: CameraConfig,
     rows, cols = screening_size(camera)
     K = intrinsics(rows, cols, camera.fov_deg)
     order = np.random.default_rng(seed).permutation(np.flatnonzero(grid.valid))
-    order = np.array([p for p in order if len(grid.neighbours(int(p)))], dtype=np.int64)
     chosen: list[int] = []
     seen = np.zeros(len(order))
     for begin in range(0, len(order), _SCREEN_BATCH):
         batch = order[begin:begin + _SCREEN_BATCH]
         seen[begin:begin + len(batch)] = renderer.hit_fractions(grid.world_T_cam(batch), K, rows, cols)
         for offset in np.flatnonzero(seen[begin:begin + len(batch)] >= min_fraction):
-            chosen.append(int(batch[offset]))
-            if len(chosen) == count:
-                return np.array(chosen, dtype=np.int64)
+            if len(grid.neighbours(int(batch[offset]))):
+                chosen.append(int(batch[offset]))
+                if len(chosen) == count:
+                    return np.array(chosen, dtype=np.int64)
     # A stable sort keeps the seeded order among equally good poses.
     for position in np.argsort(-seen, kind="stable"):
         if seen[position] <= 0 or len(chosen) == count:
             break
-        if int(order[position]) not in chosen:
-            chosen.append(int(order[position]))
+        pose = int(order[position])
+        if pose not in chosen and len(grid.neighbours(pose)):
+            chosen.append(pose)
     if len(chosen) < count:
         raise ValueError(f"scene {scene_name!r}: only {len(chosen)} of {len(order)} valid poses with neighbours "
                          f"see any geometry; need {count} start poses. Lower scene.settings.n_start_poses "
