@@ -33,6 +33,13 @@ def _plain(node):
     return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
 
 
+def check_scene_files(scenes_config) -> None:
+    """Every scene file exists, checked before the first (slow) scene is built."""
+    for scene in scenes_config.scenes:
+        if scene.source == "file" and not Path(scene.path).is_file():
+            raise ConfigError("scene.files", f"scene {scene.name!r}: file not found: {scene.path}")
+
+
 def evaluate_task(cfg: DictConfig) -> None:
     from evaluation.config import EvaluationConfig
     from scenes.config import ScenesConfig
@@ -42,6 +49,7 @@ def evaluate_task(cfg: DictConfig) -> None:
     config = EvaluationConfig.from_dict(_plain(cfg.evaluation), policy=_plain(cfg.get("policy")),
                                         seed=_plain(cfg.get("seed", 0)))
     scenes_config = ScenesConfig.from_cfg(_plain(cfg))
+    check_scene_files(scenes_config)
     run_dir = run_dir_of(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))

@@ -95,44 +95,36 @@ def depth_slope(depth_map: np.ndarray) -> np.ndarray:
     return one_axis(0) + one_axis(1)
 
 
-def nearest_surface(depth_map: np.ndarray, uv: np.ndarray):
-    """Smallest hit depth among the (up to) four pixel centres around each
-    continuous image position uv (N, 2), and whether any of them hit.
-
-    Taking the smallest makes the test conservative at occlusion edges: a
-    point within half a pixel of an occluder's edge (for instance on a face
-    seen edge-on, which covers less than a pixel) is judged hidden, as the
-    exact ray to it is, instead of borrowing the depth of the far side.
-    """
-    height, width = depth_map.shape
-    base_col = np.floor(uv[:, 0] - 0.5).astype(np.int64)
-    base_row = np.floor(uv[:, 1] - 0.5).astype(np.int64)
-    nearest = np.full(len(uv), np.inf)
-    for d_row in (0, 1):
-        for d_col in (0, 1):
-            rows = np.clip(base_row + d_row, 0, height - 1)
-            cols = np.clip(base_col + d_col, 0, width - 1)
-            depth = depth_map[rows, cols].astype(np.float64)
-            nearest = np.minimum(nearest, np.where(depth > 0, depth, np.inf))
-    return nearest, np.isfinite(nearest)
+def facing_camera(points: np.ndarray, outward: np.ndarray, world_T_cam: np.ndarray) -> np.ndarray:
+    """(N,) bool: False where a point's outward normal points away from the camera
+    (its own solid hides it); points with a zero normal (two-sided) face every camera."""
+    return np.einsum("ij,ij->i", outward, world_T_cam[:3, 3] - points) >= 0
 
 
 def visible_points(points: np.ndarray, depth_map: np.ndarray, world_T_cam: np.ndarray,
-                   K: np.ndarray, lengths: CoverageLengths) -> np.ndarray:
+                   K: np.ndarray, lengths: CoverageLengths,
+                   outward: np.ndarray | None = None) -> np.ndarray:
     """(N,) bool: which points (N, 3) a frame sees (visibility variant).
 
-    depth_map: (H, W) z-depth, 0 where no geometry was hit. A point in the
-    frustum and in range is seen when its z-depth is at most the nearest
-    surface around its image position (``nearest_surface``) plus a slack:
-    the absolute tolerance plus ``pixel_slack`` times the local depth slope,
-    since on a slanted surface the pixel centres measure depths up to a
-    pixel's worth of slope in front of the point.
+    depth_map: (H, W) z-depth, 0 where no geometry was hit; outward: (N, 3)
+    outward normals or None. A point in the frustum and in range, facing the
+    camera, is seen when its z-depth is at most the depth of the pixel it
+    falls in plus a slack: the absolute tolerance plus ``pixel_slack`` times
+    the local depth slope, since on a slanted surface the pixel centre
+    measures a depth up to a pixel's worth of slope in front of the point.
+    The facing test matters: the back face of a wall thinner than the
+    tolerance, or a face seen edge-on (thinner than a pixel, so borrowing the
+    depth of whatever lies behind its edge), would pass the depth test alone.
     """
     height, width = depth_map.shape
-    uv, depth = project(points, world_T_cam, K)
     inside, rows, cols, depth = in_view(points, world_T_cam, K, height, width,
                                         lengths.sensor_range)
-    surface, hit = nearest_surface(depth_map, uv[inside])
+    if outward is not None:
+        inside &= facing_camera(points, outward, world_T_cam)
+    surface = depth_map[rows[inside], cols[inside]].astype(np.float64)
+    # A point whose pixel's centre ray missed all geometry lies on a
+    # silhouette edge; it counts only where the pixel saw something.
+    hit = surface > 0
     slope = depth_slope(depth_map)[rows[inside], cols[inside]]
     slack = lengths.depth_tolerance + lengths.pixel_slack * slope
     seen = hit & (depth[inside] <= surface + slack)
@@ -174,22 +166,25 @@ def backprojection_points(points: np.ndarray, depth_map: np.ndarray,
 
 
 def seen_by_frame(points: np.ndarray, depth_map: np.ndarray, world_T_cam: np.ndarray,
-                  K: np.ndarray, lengths: CoverageLengths, variant: str) -> np.ndarray:
-    """(N,) bool: the points a single frame covers, with the selected variant."""
+                  K: np.ndarray, lengths: CoverageLengths, variant: str,
+                  outward: np.ndarray | None = None) -> np.ndarray:
+    """(N,) bool: the points a single frame covers, with the selected variant
+    (outward normals are used by the visibility variant only)."""
     if variant == "visibility":
-        return visible_points(points, depth_map, world_T_cam, K, lengths)
+        return visible_points(points, depth_map, world_T_cam, K, lengths, outward)
     if variant == "backprojection":
         return backprojection_points(points, depth_map, world_T_cam, K, lengths)
     raise ValueError(f"unknown coverage variant {variant!r}")
 
 
 def coverage_curve(points: np.ndarray, depth_maps, world_T_cams, K: np.ndarray,
-                   lengths: CoverageLengths, variant: str) -> np.ndarray:
+                   lengths: CoverageLengths, variant: str,
+                   outward: np.ndarray | None = None) -> np.ndarray:
     """Covered fraction (T,) after each of T frames, for T depth maps and poses."""
     covered = np.zeros(len(points), dtype=bool)
     curve = []
     for depth_map, world_T_cam in zip(depth_maps, world_T_cams):
-        covered |= seen_by_frame(points, depth_map, world_T_cam, K, lengths, variant)
+        covered |= seen_by_frame(points, depth_map, world_T_cam, K, lengths, variant, outward)
         curve.append(covered.mean())
     return np.asarray(curve)
 
@@ -197,17 +192,22 @@ def coverage_curve(points: np.ndarray, depth_maps, world_T_cams, K: np.ndarray,
 class CoverageTracker:
     """Union of the points covered by the pose frames of one trajectory.
 
-    points: (N, 3) ground-truth surface points; K: (3, 3) intrinsics of the
-    frames given to ``add``/``gain``.
+    points: (N, 3) ground-truth surface points; outward: (N, 3) their outward
+    normals (zero: two-sided) or None; K: (3, 3) intrinsics of the frames
+    given to ``add``/``gain``.
     """
 
     def __init__(self, points: np.ndarray, K: np.ndarray, lengths: CoverageLengths,
-                 variant: str):
+                 variant: str, outward: np.ndarray | None = None):
         if variant not in ("visibility", "backprojection"):
             raise ValueError(f"unknown coverage variant {variant!r}")
         self.points = np.asarray(points, dtype=np.float64)
         if self.points.ndim != 2 or self.points.shape[1] != 3 or len(self.points) == 0:
             raise ValueError(f"points must be (N, 3) with N > 0, got {self.points.shape}")
+        self.outward = None if outward is None else np.asarray(outward, dtype=np.float64)
+        if self.outward is not None and self.outward.shape != self.points.shape:
+            raise ValueError(f"outward normals {self.outward.shape} do not match points "
+                             f"{self.points.shape}")
         self.K = K
         self.lengths = lengths
         self.variant = variant
@@ -219,8 +219,9 @@ class CoverageTracker:
 
     def _seen(self, depth_map: np.ndarray, world_T_cam: np.ndarray,
               subset: np.ndarray) -> np.ndarray:
+        outward = None if self.outward is None else self.outward[subset]
         return seen_by_frame(self.points[subset], depth_map, world_T_cam, self.K,
-                             self.lengths, self.variant)
+                             self.lengths, self.variant, outward)
 
     def gain(self, depth_map: np.ndarray, world_T_cam: np.ndarray) -> int:
         """Number of points a frame would newly cover; the state is unchanged."""

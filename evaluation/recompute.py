@@ -7,8 +7,8 @@ evaluation/coverage.py nor the scenes renderer. It rebuilds the mesh from the
 scene settings recorded in the file (or reads ``--mesh``), samples its own
 surface points (trimesh's even sampling, another seed), and decides
 visibility per point by casting a ray from the camera centre to the point on
-trimesh's ray intersector, instead of looking the point up in a rendered
-depth map. The ``backprojection`` variant renders its own depth maps by
+trimesh's ray intersector (hidden when anything is hit nearer than the point),
+instead of looking the point up in a rendered depth map. The ``backprojection`` variant renders its own depth maps by
 casting pixel rays. Both agree with the recorded curve up to sampling noise
 and pixel discretisation (about 0.01).
 """
@@ -25,6 +25,10 @@ import trimesh
 from scipy.spatial import cKDTree
 
 TRAJECTORY_FORMAT = "macarons-trajectory/1"
+# A point on the surface is hit by its own ray at its distance up to float
+# error; anything nearer than this fraction of the box diagonal occludes it
+# (so the back face of a thin wall is hidden, as it physically is).
+RAY_TOLERANCE = 1e-4
 
 
 def read_record(path) -> dict:
@@ -39,16 +43,18 @@ def read_record(path) -> dict:
 
 
 def scene_triangles(record: dict, mesh_path: str | None = None):
-    """(object triangles (F, 3, 3), every triangle incl. ground (G, 3, 3)).
+    """(object triangles (F, 3, 3), every triangle incl. ground (G, 3, 3),
+    inside test or None).
 
-    From --mesh: the file's geometry with no ground. Otherwise the scene is
-    rebuilt from the recorded scene and camera settings with the scenes
-    room's loader (geometry only: its renderer is not used here).
+    From --mesh: the file's geometry with no ground and no inside test.
+    Otherwise the scene is rebuilt from the recorded scene and camera
+    settings with the scenes room's loader (geometry and its inside test
+    only: its renderer is not used here).
     """
     if mesh_path is not None:
         loaded = trimesh.load(mesh_path, force="mesh", process=False)
         triangles = np.asarray(loaded.triangles, dtype=np.float64)
-        return triangles, triangles
+        return triangles, triangles, None
     from scenes.config import CameraConfig, SceneConfig
     from scenes.scene import build_scene, scene_mesh_for
 
@@ -62,15 +68,24 @@ def scene_triangles(record: dict, mesh_path: str | None = None):
     scene_config = SceneConfig(**settings)
     camera = CameraConfig(**scene_entry["camera_settings"])
     scene = build_scene(scene_mesh_for(scene_config), scene_config, camera, scene_config.name)
-    return scene.surface_triangles(False), scene.surface_triangles(True)
+    return scene.surface_triangles(False), scene.surface_triangles(True), scene.inside
 
 
-def even_points(triangles: np.ndarray, box_min, box_max, n_points: int, seed: int) -> np.ndarray:
-    """About n_points evenly spread on the triangles inside the box (trimesh sampling)."""
+def even_points(triangles: np.ndarray, box_min, box_max, n_points: int, seed: int,
+                inside=None) -> np.ndarray:
+    """About n_points evenly spread on the triangles inside the box (trimesh
+    sampling); with an inside test, points with solid on both sides (faces
+    buried in other parts) are dropped."""
     mesh = trimesh.Trimesh(vertices=triangles.reshape(-1, 3),
                            faces=np.arange(3 * len(triangles)).reshape(-1, 3), process=False)
-    points, _ = trimesh.sample.sample_surface_even(mesh, 3 * n_points, seed=seed)
-    points = points[np.all((points >= box_min) & (points <= box_max), axis=1)]
+    points, faces = trimesh.sample.sample_surface_even(mesh, 3 * n_points, seed=seed)
+    keep = np.all((points >= box_min) & (points <= box_max), axis=1)
+    points, faces = points[keep], faces[keep]
+    if inside is not None and len(points):
+        probe = 1e-3 * float(np.linalg.norm(np.asarray(box_max) - box_min))
+        normals = mesh.face_normals[faces]
+        buried = inside(points + probe * normals) & inside(points - probe * normals)
+        points = points[~buried]
     rng = np.random.default_rng(seed)
     return points[rng.permutation(len(points))[:n_points]]
 
@@ -142,9 +157,10 @@ def recompute_coverage(record: dict, n_points: int | None = None, seed: int = 12
     K = np.asarray(image["K"], dtype=np.float64)
     height, width = int(image["height"]), int(image["width"])
     box = record["scene"]["box"]
-    objects, everything = scene_triangles(record, mesh_path)
+    tolerance = RAY_TOLERANCE * float(protocol["box_diagonal"])
+    objects, everything, inside = scene_triangles(record, mesh_path)
     points = even_points(objects, np.asarray(box["minimum"]), np.asarray(box["maximum"]),
-                         n_points or int(protocol["n_points"]), seed)
+                         n_points or int(protocol["n_points"]), seed, inside)
     if len(points) == 0:
         raise SystemExit("no surface points inside the recorded scene box")
     solid = trimesh.Trimesh(vertices=everything.reshape(-1, 3),
@@ -159,8 +175,7 @@ def recompute_coverage(record: dict, n_points: int | None = None, seed: int = 12
         todo = np.flatnonzero(~covered)
         if protocol["variant"] == "visibility":
             seen = visible_by_ray(points[todo], world_T_cam, K, height, width,
-                                  protocol["sensor_range"], protocol["depth_tolerance"],
-                                  intersector)
+                                  protocol["sensor_range"], tolerance, intersector)
         else:
             seen = covered_by_backprojection(points[todo], world_T_cam, K, height, width,
                                              protocol["sensor_range"],

@@ -14,7 +14,7 @@ from evaluation.config import EvaluationConfig
 from evaluation.coverage import CoverageLengths, CoverageTracker
 from evaluation.metrics import auc
 from evaluation.policy import Observation, Policy
-from evaluation.surface_points import sample_surface_points
+from evaluation.surface_points import SurfacePoints, sample_surface_points
 from scenes.types import Frame
 
 
@@ -50,11 +50,12 @@ def trajectory_seed(base_seed: int, scene_number: int, start_number: int) -> int
     return int(sequence.generate_state(1)[0])
 
 
-def ground_truth_points(scene, config: EvaluationConfig, scene_number: int) -> np.ndarray:
-    """The scene's ground-truth surface points (N, 3), ground excluded."""
+def ground_truth_points(scene, config: EvaluationConfig, scene_number: int) -> SurfacePoints:
+    """The scene's ground-truth surface points (N, 3): on the outer surface of
+    the non-ground geometry inside the scene box (buried faces excluded)."""
     seed = int(np.random.SeedSequence([config.seed, scene_number]).generate_state(1)[0])
     return sample_surface_points(scene.surface_triangles(), scene.box,
-                                 config.coverage.n_points, seed)
+                                 config.coverage.n_points, seed, inside=scene.inside)
 
 
 def _without_depth(frame: Frame) -> Frame:
@@ -64,7 +65,7 @@ def _without_depth(frame: Frame) -> Frame:
     return Frame(rgb=frame.rgb, depth=depth, mask=mask, world_T_cam=frame.world_T_cam)
 
 
-def run_trajectory(scene, policy: Policy, points: np.ndarray, start_pose: int,
+def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int,
                    config: EvaluationConfig, seed: int, start_number: int = 0,
                    on_step: Callable[[], None] | None = None) -> Trajectory:
     """Fly ``config.steps`` NBV steps from ``start_pose`` and record coverage.
@@ -76,7 +77,8 @@ def run_trajectory(scene, policy: Policy, points: np.ndarray, start_pose: int,
     """
     began = time.perf_counter()
     lengths = CoverageLengths.from_config(config.coverage, scene.box.diagonal)
-    tracker = CoverageTracker(points, scene.K, lengths, config.coverage.variant)
+    tracker = CoverageTracker(points.points, scene.K, lengths, config.coverage.variant,
+                              points.outward)
     policy.reset(scene.box, seed)
     grants_truth = policy.uses_ground_truth
 
@@ -147,7 +149,7 @@ def start_poses(scene, n_starts: int) -> np.ndarray:
 
 
 def evaluate(scenes: Sequence, config: EvaluationConfig,
-             on_trajectory: Callable[[Trajectory, object, np.ndarray], None] | None = None,
+             on_trajectory: Callable[[Trajectory, object, SurfacePoints], None] | None = None,
              ) -> list[Trajectory]:
     """Every policy from every start of every scene; the same starts, candidate
     sets (the pose grid's neighbours) and seeds for every policy.

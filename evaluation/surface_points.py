@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from scenes.types import Box
@@ -10,6 +12,9 @@ from scenes.types import Box
 # voxel of a grid sized so that about n_points voxels are occupied, which
 # removes the clumps of plain random sampling (a blue-noise-like spread).
 OVERSAMPLING = 4
+# Offset along the normal, a fraction of the box diagonal, at which both sides
+# of a sampled point are probed to tell buried faces from the outer surface.
+BURIED_TEST_OFFSET = 1e-3
 
 
 def triangle_areas(triangles: np.ndarray) -> np.ndarray:
@@ -19,8 +24,10 @@ def triangle_areas(triangles: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(edge_a, edge_b), axis=1)
 
 
-def sample_on_triangles(triangles: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """n points (n, 3) uniform by area on the union of the triangles (F, 3, 3)."""
+def sample_on_triangles(triangles: np.ndarray, n: int, rng: np.random.Generator,
+                        return_faces: bool = False):
+    """n points (n, 3) uniform by area on the union of the triangles (F, 3, 3)
+    (and the (n,) index of each point's triangle when return_faces)."""
     areas = triangle_areas(triangles)
     total = areas.sum()
     if not np.isfinite(total) or total <= 0:
@@ -30,8 +37,52 @@ def sample_on_triangles(triangles: np.ndarray, n: int, rng: np.random.Generator)
     r2 = rng.random(n)
     corners = triangles[chosen]
     # Square-root warp makes the barycentric samples uniform over each triangle.
-    return ((1 - r1)[:, None] * corners[:, 0] + (r1 * (1 - r2))[:, None] * corners[:, 1]
-            + (r1 * r2)[:, None] * corners[:, 2])
+    points = ((1 - r1)[:, None] * corners[:, 0] + (r1 * (1 - r2))[:, None] * corners[:, 1]
+              + (r1 * r2)[:, None] * corners[:, 2])
+    return (points, chosen) if return_faces else points
+
+
+def unit_normals(triangles: np.ndarray) -> np.ndarray:
+    """(F, 3) unit normals (by winding; zero for degenerate triangles)."""
+    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    return np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
+
+
+def outer_surface(points: np.ndarray, normals: np.ndarray, inside, offset: float):
+    """Which points lie on the outer surface, and their outward normals.
+
+    A face of one part that lies inside another part (procedural scenes and
+    many assets are unions of overlapping solids) is never visible: such a
+    point has solid on both sides, i.e. both probes a small offset along the
+    face normal are inside. Where exactly one probe is inside, the outward
+    normal points to the other (whatever the winding order). A thin open
+    sheet (both probes outside) is kept, with a zero normal: seen from both
+    sides.
+
+    Returns ``(keep (N,) bool, outward (N, 3))``.
+    """
+    ahead = inside(points + offset * normals)
+    behind = inside(points - offset * normals)
+    keep = ~(ahead & behind)
+    sign = np.where(behind & ~ahead, 1.0, np.where(ahead & ~behind, -1.0, 0.0))
+    return keep, sign[:, None] * normals
+
+
+@dataclass(frozen=True)
+class SurfacePoints:
+    """Ground-truth surface points of a scene.
+
+    points: (N, 3) float64 world coordinates.
+    outward: (N, 3) unit outward normals; zero where the side is unknown
+      (no inside test given) or the surface is a two-sided open sheet.
+    """
+
+    points: np.ndarray
+    outward: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.points)
 
 
 def _one_per_cell(points: np.ndarray, cell: float, origin: np.ndarray) -> np.ndarray:
@@ -72,10 +123,13 @@ def thin_uniform(points: np.ndarray, n_points: int, box: Box) -> np.ndarray:
 
 
 def sample_surface_points(triangles: np.ndarray, box: Box, n_points: int,
-                          seed: int) -> np.ndarray:
-    """Ground-truth points (N, 3), N <= n_points, on the triangles inside the box.
+                          seed: int, inside=None) -> SurfacePoints:
+    """Ground-truth points, N <= n_points, on the triangles inside the box.
 
     triangles: (F, 3, 3) world coordinates (e.g. Scene.surface_triangles()).
+    inside: optional callable (M, 3) -> (M,) bool (e.g. Scene.inside); when
+    given, points buried inside the geometry are rejected and the outward
+    side of each point is found (outer_surface).
     Sampling is by face area, restricted to the box (points outside are
     rejected, so a face partly in the box contributes its inner area only),
     then thinned to a uniform density.
@@ -95,17 +149,25 @@ def sample_surface_points(triangles: np.ndarray, box: Box, n_points: int,
     triangles = triangles[touching]
     rng = np.random.default_rng(seed)
     wanted = OVERSAMPLING * n_points
-    inside = []
+    normals = unit_normals(triangles)
+    offset = BURIED_TEST_OFFSET * box.diagonal
+    batches = []
     count = 0
     for _ in range(50):
-        batch = sample_on_triangles(triangles, wanted, rng)
-        batch = batch[box.contains(batch)]
-        inside.append(batch)
+        batch, faces = sample_on_triangles(triangles, wanted, rng, return_faces=True)
+        keep = box.contains(batch)
+        batch, outward = batch[keep], np.zeros((int(keep.sum()), 3))
+        if inside is not None and len(batch):
+            keep, outward = outer_surface(batch, normals[faces[keep]], inside, offset)
+            batch, outward = batch[keep], outward[keep]
+        batches.append((batch, outward))
         count += len(batch)
         if count >= wanted:
             break
-    points = np.concatenate(inside)[:wanted]
+    points = np.concatenate([b[0] for b in batches])[:wanted]
+    outward = np.concatenate([b[1] for b in batches])[:wanted]
     if len(points) == 0:
-        raise ValueError("the surface inside the scene box has no area")
+        raise ValueError("the surface inside the scene box has no area"
+                         + (" outside the geometry" if inside is not None else ""))
     kept = thin_uniform(points, n_points, box)
-    return points[kept]
+    return SurfacePoints(points=points[kept], outward=outward[kept])

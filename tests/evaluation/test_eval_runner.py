@@ -47,8 +47,9 @@ def test_trajectory_shapes_flight_and_coverage_match_an_independent_curve(scene)
     # coverage equals the union computed from scratch on freshly rendered pose frames
     frames = [scene.render_pose(int(i)) for i in trajectory.pose_indices]
     lengths = CoverageLengths.from_config(config.coverage, scene.box.diagonal)
-    expected = coverage_curve(points, [f.depth for f in frames], [f.world_T_cam for f in frames],
-                              scene.K, lengths, "visibility")
+    expected = coverage_curve(points.points, [f.depth for f in frames],
+                              [f.world_T_cam for f in frames], scene.K, lengths, "visibility",
+                              points.outward)
     assert np.allclose(trajectory.coverage, expected)
     assert trajectory.auc == pytest.approx(expected.mean())
 
@@ -93,9 +94,9 @@ def test_oracle_takes_the_candidate_with_the_largest_true_gain(scene):
     finals = []
     for candidate in scene.neighbours(start):
         frame = scene.render_pose(int(candidate))
-        finals.append(coverage_curve(points, [start_frame.depth, frame.depth],
+        finals.append(coverage_curve(points.points, [start_frame.depth, frame.depth],
                                      [start_frame.world_T_cam, frame.world_T_cam],
-                                     scene.K, lengths, "visibility")[-1])
+                                     scene.K, lengths, "visibility", points.outward)[-1])
     assert trajectory.coverage[-1] == pytest.approx(max(finals))
 
 

@@ -20,9 +20,19 @@ def lengths(variant="visibility", cover_distance=0.02):
     return CoverageLengths.from_config(config, CUBE_BOX.diagonal)
 
 
+def inside_cube(points):
+    return np.all(np.abs(points) < 1.0, axis=1)
+
+
 @pytest.fixture(scope="module")
-def cube_points():
-    return sample_surface_points(CUBE.triangles, CUBE_BOX.scaled(1.01), 3000, seed=3)
+def cube_surface():
+    return sample_surface_points(CUBE.triangles, CUBE_BOX.scaled(1.01), 3000, seed=3,
+                                 inside=inside_cube)
+
+
+@pytest.fixture(scope="module")
+def cube_points(cube_surface):
+    return cube_surface.points
 
 
 @pytest.fixture(scope="module")
@@ -53,9 +63,43 @@ def test_surface_points_lie_on_the_cube_inside_the_box_and_are_uniform(cube_poin
     assert nearest.mean() > 0.6 * spacing
 
 
+def test_outward_normals_are_the_cube_face_normals(cube_surface):
+    points, outward = cube_surface.points, cube_surface.outward
+    axis = np.argmax(np.abs(points), axis=1)
+    expected = np.zeros_like(points)
+    expected[np.arange(len(points)), axis] = np.sign(points[np.arange(len(points)), axis])
+    assert np.allclose(outward, expected)
+    # without an inside test the side is unknown: zero normals
+    plain = sample_surface_points(CUBE.triangles, CUBE_BOX.scaled(1.01), 500, seed=3)
+    assert np.all(plain.outward == 0)
+
+
+def test_faces_buried_in_another_part_are_not_surface_points():
+    # two unit cubes overlapping by half: the union is a 1.5 x 1 x 1 box of area 8
+    # (the cubes' faces have area 12; 4 of it lies inside the other cube)
+    first = trimesh.creation.box(extents=(1, 1, 1))
+    second = trimesh.creation.box(extents=(1, 1, 1)).apply_translation((0.5, 0, 0))
+    triangles = np.concatenate([first.triangles, second.triangles])
+
+    def inside_union(p):
+        in_first = np.all(np.abs(p) < 0.5, axis=1)
+        in_second = np.all(np.abs(p - [0.5, 0, 0]) < 0.5, axis=1)
+        return in_first | in_second
+
+    box = Box(np.array([-0.6, -0.6, -0.6]), np.array([1.1, 0.6, 0.6]))
+    surface = sample_surface_points(triangles, box, 2000, seed=1, inside=inside_union)
+    x = surface.points[:, 0]
+    buried = (x > 0.0 + 1e-6) & (x < 0.5 - 1e-6) & (np.abs(surface.points[:, 1]) < 0.5 - 1e-6) \
+        & (np.abs(surface.points[:, 2]) < 0.5 - 1e-6)
+    assert not np.any(buried)
+    # the end faces x = -0.5 and x = 1.0 (area 1 each) hold 1/8 of the points each
+    assert np.isclose(x, -0.5).mean() == pytest.approx(0.125, abs=0.02)
+    assert np.isclose(x, 1.0).mean() == pytest.approx(0.125, abs=0.02)
+
+
 def test_surface_points_restricted_to_box_count_only_inner_area():
     box = Box(np.array([-1.1, -1.1, 0.0]), np.array([1.1, 1.1, 1.1]))
-    points = sample_surface_points(CUBE.triangles, box, 2000, seed=0)
+    points = sample_surface_points(CUBE.triangles, box, 2000, seed=0).points
     assert np.all(points[:, 2] >= 0)
     # inside the box: the top face (area 4) and the upper halves of the sides (4 x 2)
     top = np.isclose(points[:, 2], 1.0).mean()
@@ -100,6 +144,28 @@ def test_occluded_points_are_not_seen_and_range_cuts(cube_points, cube_frames):
     assert not np.any(visible_points(cube_points, depths[0], poses[0], K, short))
 
 
+def test_back_faces_of_a_thin_wall_are_hidden_only_with_outward_normals():
+    # a wall 0.004 thick, thinner than the depth tolerance (0.005 x diagonal 3.46)
+    wall = trimesh.creation.box(extents=(0.004, 2.0, 2.0))
+    box = Box(np.array([-0.01, -1.01, -1.01]), np.array([0.01, 1.01, 1.01]))
+
+    def inside_wall(p):
+        return np.all(np.abs(p) < [0.002, 1.0, 1.0], axis=1)
+
+    surface = sample_surface_points(wall.triangles, box, 2000, 0, inside=inside_wall)
+    K, height, width = camera(96, 96)
+    world_T_cam = cube_cameras(distance=3.5)[0]  # on -x, looking at the x = -0.002 face
+    depth = depth_map(wall, world_T_cam, K, height, width)
+    big_faces = np.abs(np.abs(surface.points[:, 0]) - 0.002) < 1e-9
+    front = big_faces & (surface.points[:, 0] < 0)
+    back = big_faces & (surface.points[:, 0] > 0)
+    culled = visible_points(surface.points, depth, world_T_cam, K, lengths(), surface.outward)
+    assert culled[front].mean() > 0.97 and not culled[back].any()
+    # the depth test alone cannot tell the two faces of so thin a wall apart
+    lenient = visible_points(surface.points, depth, world_T_cam, K, lengths())
+    assert lenient[back].mean() > 0.9
+
+
 def test_both_variants_agree_on_the_cube(cube_points, cube_frames):
     K, poses, depths = cube_frames
     visibility = coverage_curve(cube_points, depths, poses, K, lengths(), "visibility")
@@ -112,6 +178,8 @@ def test_both_variants_agree_on_the_cube(cube_points, cube_frames):
 def test_tracker_gain_matches_add_and_does_not_change_state(cube_points, cube_frames):
     K, poses, depths = cube_frames
     tracker = CoverageTracker(cube_points, K, lengths(), "visibility")
+    with pytest.raises(ValueError, match="outward normals"):
+        CoverageTracker(cube_points, K, lengths(), "visibility", np.zeros((3, 3)))
     tracker.add(depths[0], poses[0])
     before = tracker.covered.copy()
     gain = tracker.gain(depths[1], poses[1])
