@@ -65,3 +65,14 @@ models:
     sh_degrees: 8
     occupancy_threshold: 0.1
     tau: 0.1
+
+# memory_store room: the Zarr memory (url null: <run_dir>/memory.zarr). slots_per_explorer is
+# K, the last K trajectories kept per explorer (paper: 10). compressor is the default codec of
+# arrays whose schema entry picks none; prefetch_depth batches are built ahead per kind.
+memory:
+  url: null
+  slots_per_explorer: 10
+  compressor: {name: blosc-zstd, level: 3, shuffle: shuffle}
+  prefetch_depth: 2
+  batch_timeout_s: 30.0
+  cache_slots: 64
