@@ -11,7 +11,7 @@ from scenes.types import Box
 
 # Texture repeats per box width: fine enough for matching, coarse enough
 # not to alias at the cpu preset's image size.
-_TILES_PER_BOX = 6.0
+_TILES_PER_BOX = 3.0
 
 
 def ground_plane(box: Box, up_axis: str, half_size: float, seed: int) -> MeshPart:

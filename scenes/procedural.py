@@ -80,8 +80,9 @@ def castle(rng: np.random.Generator) -> _Builder:
         if index == gate_side:
             b.add(wall, arch_wall(length, height, thickness, 3.5, 4.5, centre, yaw))
             outward = np.array([np.sin(np.deg2rad(yaw)), -np.cos(np.deg2rad(yaw)), 0.0])
-            foot = np.array(centre) + outward * (thickness / 2 + 3.0)
-            b.add("granite", stairs(4.0, 4, 0.75, 0.25, foot + outward * 0.0, yaw + 90.0 - 180.0))
+            # A flight climbing towards the gate (stairs climb at yaw + 90 degrees).
+            foot = np.array(centre) + outward * (thickness / 2 + 4 * 0.75)
+            b.add("granite", stairs(4.0, 4, 0.75, 0.25, foot, yaw))
         else:
             b.add(wall, block((length, thickness, height), centre, yaw))
         b.add(wall, crenellations(length, thickness, merlon, np.array(centre) + [0, 0, height], yaw))
@@ -123,7 +124,7 @@ def temple(rng: np.random.Generator) -> _Builder:
                                                     (0, 0, top + 1.0), 90.0))
     b.add(rng.choice(["ochre", "sandstone"]), block((length - 5, width - 4.5, column_height), (0, 0, floor)))
     # Stairs up to the platform in front of the entrance.
-    b.add("limestone", stairs(4.0, steps, 0.8, step, (length / 2 + steps * 0.8 + steps * 0.8, 0, 0), 180.0))
+    b.add("limestone", stairs(4.0, steps, 0.8, step, (length / 2 + steps * 0.8 + steps * 0.8, 0, 0), 90.0))
     if rng.random() < 0.7:
         cx = rng.choice([-1, 1]) * (length / 2 + 10)
         cy = rng.uniform(-width, width)

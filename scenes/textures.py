@@ -88,8 +88,13 @@ def stripes(rng: np.random.Generator, colour_a, colour_b, size: int = TEXTURE_SI
     noise = tileable_noise(rng, size)
     rows = np.arange(size)[:, None] * bands / size + 0.15 * (noise - 0.5)
     band = (np.floor(rows).astype(np.int64) % 2).astype(bool)
-    a = _colourise(_vary(rng, colour_a), 0.8 + 0.35 * noise)
-    b = _colourise(_vary(rng, colour_b), 0.8 + 0.35 * noise)
+    fine = tileable_noise(rng, size, (32, 64, 128))
+    # Marble-like veins: thin dark lines where a warped phase crosses zero.
+    x = np.arange(size)[None, :] * 2 * np.pi * 3 / size
+    veins = np.abs(np.sin(x + 6.0 * tileable_noise(rng, size, (4, 8, 16))))
+    shade = 0.8 + 0.3 * noise + 0.25 * (fine - 0.5) - 0.25 * (veins < 0.12)
+    a = _colourise(_vary(rng, colour_a), shade)
+    b = _colourise(_vary(rng, colour_b), shade)
     return np.where(band[..., None], a, b)
 
 
@@ -113,10 +118,11 @@ def plaster(rng: np.random.Generator, colour, size: int = TEXTURE_SIZE) -> np.nd
     return _colourise(_vary(rng, colour), 0.65 + 0.55 * noise + 0.12 * (speckle - 0.5))
 
 
-def ground(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarray:
-    """Grass and dirt patches with paving-like speckle, for the ground plane."""
-    noise = tileable_noise(rng, size, (2, 4, 8, 16, 32, 64, 128), persistence=0.65)
-    patches = tileable_noise(rng, size, (2, 4, 8))
+def ground(rng: np.random.Generator, size: int = 2 * TEXTURE_SIZE) -> np.ndarray:
+    """Grass and dirt patches with speckle, for the ground plane (larger, so
+    its repeats are few and far apart)."""
+    noise = tileable_noise(rng, size, (4, 8, 16, 32, 64, 128, 256), persistence=0.65)
+    patches = tileable_noise(rng, size, (3, 5, 9))
     speckle = rng.random((size, size)).astype(np.float32)
     grass = np.array([96.0, 128.0, 70.0])
     dirt = np.array([150.0, 128.0, 96.0])

@@ -144,3 +144,24 @@ def test_ground_plane_is_separate_and_below_the_box(castle):
     minimum, maximum = castle.mesh.bounds()
     np.testing.assert_allclose(castle.box.minimum, minimum)
     np.testing.assert_allclose(castle.box.maximum, maximum)
+
+
+@pytest.mark.parametrize("family", ["castle", "temple", "village"])
+def test_procedural_families_are_closed_textured_seeded_and_modest(family):
+    from scenes.raycast import is_closed
+
+    mesh = generate(family, 5)
+    again = generate(family, 5)
+    other = generate(family, 6)
+    assert mesh.source == f"procedural:{family}:5" and mesh.up_axis == "z"
+    assert 300 < mesh.n_faces < 30_000
+    assert len(mesh.parts) >= 3
+    for part, twin in zip(mesh.parts, again.parts):
+        np.testing.assert_array_equal(part.vertices, twin.vertices)
+        np.testing.assert_array_equal(part.texture, twin.texture)
+        assert part.appearance == "texture" and is_closed(part.vertices, part.faces), part.name
+        # Rich texture: strong contrast at the texel scale and across the image.
+        grey = part.texture.astype(float).mean(axis=2)
+        assert grey.std() > 8.0, part.name
+        assert np.abs(np.diff(grey, axis=1)).mean() > 1.0, part.name
+    assert not np.allclose(np.concatenate(mesh.bounds()), np.concatenate(other.bounds()))
