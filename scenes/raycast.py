@@ -90,6 +90,17 @@ class SceneGeometry:
         self.face_is_ground = np.array([mesh.parts[p].is_ground for p in range(len(mesh.parts))])[self.face_part]
         self._all = _embree_scene(self.triangles - self.origin)
 
+    # Embree scenes cannot be pickled; a Scene sent to another process (a Ray
+    # worker) rebuilds them there from the triangles.
+    _UNPICKLABLE = ("_all", "_open_object", "_closed_components")
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLABLE}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._all = _embree_scene(self.triangles - self.origin)
+
     @cached_property
     def part_closed(self) -> np.ndarray:
         return np.array([not part.is_ground and is_closed(part.vertices, part.faces)

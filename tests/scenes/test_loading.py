@@ -39,6 +39,20 @@ def test_obj_with_mtl_texture(tmp_path):
     np.testing.assert_array_equal(mesh.file_T_world, np.eye(4))
 
 
+def test_obj_with_two_materials_gives_two_textured_parts(tmp_path):
+    Image.fromarray(np.full((4, 4, 3), (250, 0, 0), np.uint8)).save(tmp_path / "red.png")
+    Image.fromarray(np.full((4, 4, 3), (0, 0, 250), np.uint8)).save(tmp_path / "blue.png")
+    (tmp_path / "two.mtl").write_text("newmtl r\nKd 1 1 1\nmap_Kd red.png\nnewmtl b\nKd 1 1 1\nmap_Kd blue.png\n")
+    (tmp_path / "two.obj").write_text(
+        "mtllib two.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 0 0\nv 3 0 0\nv 3 1 0\n"
+        "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nusemtl r\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\nusemtl b\nf 5/1 6/2 7/3\n")
+    parts = sorted(load_mesh(tmp_path / "two.obj").parts, key=lambda p: len(p.faces))
+    assert [len(p.faces) for p in parts] == [1, 2]
+    np.testing.assert_array_equal(parts[0].texture[0, 0], (0, 0, 250))
+    np.testing.assert_array_equal(parts[1].texture[0, 0], (250, 0, 0))
+    np.testing.assert_allclose(parts[0].vertices[parts[0].faces].mean(axis=(0, 1)), [8 / 3, 1 / 3, 0])
+
+
 def test_multi_part_glb_keeps_distinct_textures_and_node_transforms(tmp_path):
     red, uv_red, image_red = _textured_box((220, 20, 20), (0, 0, 0), 1)
     blue, uv_blue, image_blue = _textured_box((20, 20, 220), (0, 0, 0), 2)

@@ -165,3 +165,15 @@ def test_procedural_families_are_closed_textured_seeded_and_modest(family):
         assert grey.std() > 8.0, part.name
         assert np.abs(np.diff(grey, axis=1)).mean() > 1.0, part.name
     assert not np.allclose(np.concatenate(mesh.bounds()), np.concatenate(other.bounds()))
+
+
+def test_scene_pickles_for_other_processes(castle):
+    import pickle
+
+    copy = pickle.loads(pickle.dumps(castle))
+    pose = int(castle.start_poses[1])
+    original, rebuilt = castle.render_pose(pose), copy.render_pose(pose)
+    np.testing.assert_array_equal(original.rgb, rebuilt.rgb)
+    np.testing.assert_array_equal(original.depth, rebuilt.depth)
+    points = castle.box.centre + 0.3 * castle.box.extent * np.random.default_rng(1).uniform(-1, 1, (200, 3))
+    np.testing.assert_array_equal(copy.inside(points), castle.inside(points))
