@@ -95,6 +95,22 @@ def depth_slope(depth_map: np.ndarray) -> np.ndarray:
     return one_axis(0) + one_axis(1)
 
 
+def silhouette_depth(depth_map: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(N,) nearest hit depth among the four pixel centres around each image
+    position uv (N, 2); inf where none of them hit."""
+    height, width = depth_map.shape
+    base_col = np.floor(uv[:, 0] - 0.5).astype(np.int64)
+    base_row = np.floor(uv[:, 1] - 0.5).astype(np.int64)
+    nearest = np.full(len(uv), np.inf)
+    for d_row in (0, 1):
+        for d_col in (0, 1):
+            rows = np.clip(base_row + d_row, 0, height - 1)
+            cols = np.clip(base_col + d_col, 0, width - 1)
+            depth = depth_map[rows, cols].astype(np.float64)
+            nearest = np.minimum(nearest, np.where(depth > 0, depth, np.inf))
+    return nearest
+
+
 def facing_camera(points: np.ndarray, outward: np.ndarray, world_T_cam: np.ndarray) -> np.ndarray:
     """(N,) bool: False where a point's outward normal points away from the camera
     (its own solid hides it); points with a zero normal (two-sided) face every camera."""
@@ -123,8 +139,12 @@ def visible_points(points: np.ndarray, depth_map: np.ndarray, world_T_cam: np.nd
         inside &= facing_camera(points, outward, world_T_cam)
     surface = depth_map[rows[inside], cols[inside]].astype(np.float64)
     # A point whose pixel's centre ray missed all geometry lies on a
-    # silhouette edge; it counts only where the pixel saw something.
-    hit = surface > 0
+    # silhouette edge: the pixel centres around it that did hit decide.
+    missed = surface <= 0
+    if np.any(missed):
+        uv, _ = project(points[inside][missed], world_T_cam, K)
+        surface[missed] = silhouette_depth(depth_map, uv)
+    hit = np.isfinite(surface) & (surface > 0)
     slope = depth_slope(depth_map)[rows[inside], cols[inside]]
     slack = lengths.depth_tolerance + lengths.pixel_slack * slope
     seen = hit & (depth[inside] <= surface + slack)

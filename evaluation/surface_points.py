@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from scenes.types import Box
 
-# Area sampling is oversampled by this factor, then thinned: one point per
-# voxel of a grid sized so that about n_points voxels are occupied, which
-# removes the clumps of plain random sampling (a blue-noise-like spread).
+# Area sampling is oversampled by this factor, then thinned by Poisson-disk
+# selection, which removes the clumps of plain random sampling.
 OVERSAMPLING = 4
 # Offset along the normal, a fraction of the box diagonal, at which both sides
 # of a sampled point are probed to tell buried faces from the outer surface.
@@ -85,41 +85,60 @@ class SurfacePoints:
         return len(self.points)
 
 
-def _one_per_cell(points: np.ndarray, cell: float, origin: np.ndarray) -> np.ndarray:
-    """Indices of one point per occupied cubic cell: the one nearest the cell
-    centre, which keeps kept points apart better than an arbitrary pick."""
-    scaled = (points - origin) / cell
-    cells = np.floor(scaled).astype(np.int64)
-    offcentre = np.sum((scaled - cells - 0.5) ** 2, axis=1)
-    cells -= cells.min(axis=0)
-    span = cells.max(axis=0) + 1
-    keys = cells[:, 0] + span[0] * (cells[:, 1] + span[1] * cells[:, 2])
-    order = np.lexsort((offcentre, keys))
-    _, first = np.unique(keys[order], return_index=True)
-    return np.sort(order[first])
+def poisson_disk_subset(points: np.ndarray, radius: float, rng: np.random.Generator) -> np.ndarray:
+    """Indices of a maximal subset of points no two of which are closer than radius.
+
+    The greedy random-order (random sequential adsorption) rule, computed in
+    parallel rounds (Luby): an undecided point whose random priority beats
+    all its undecided neighbours is kept and its neighbours dropped. The
+    rule only looks at distances, so the density it leaves does not depend
+    on how a surface is oriented (a voxel grid would favour slanted faces).
+    """
+    count = len(points)
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    first, second = pairs[:, 0], pairs[:, 1]
+    priority = rng.permutation(count)
+    undecided, kept = np.ones(count, dtype=bool), np.zeros(count, dtype=bool)
+    while undecided.any():
+        live = undecided[first] & undecided[second]
+        a, b = first[live], second[live]
+        beaten = np.zeros(count, dtype=bool)
+        a_loses = priority[a] > priority[b]
+        beaten[a[a_loses]] = True
+        beaten[b[~a_loses]] = True
+        winners = undecided & ~beaten
+        kept |= winners
+        undecided &= ~winners
+        undecided[b[winners[a]]] = False
+        undecided[a[winners[b]]] = False
+    return np.flatnonzero(kept)
 
 
-def thin_uniform(points: np.ndarray, n_points: int, box: Box) -> np.ndarray:
-    """Indices of about n_points points spread uniformly (one per cell).
+# Kept points times radius^2 per unit area for random sequential adsorption
+# from a 4x oversampled cloud (measured: 0.53 - 0.57); the first radius guess.
+PACKING = 0.55
 
-    The cell size is found by bisection so that the number of occupied cells
-    is the largest not above n_points (within the bisection's resolution).
+
+def thin_uniform(points: np.ndarray, n_points: int, area: float,
+                 rng: np.random.Generator) -> np.ndarray:
+    """Indices of about n_points points (at most n_points) spread evenly.
+
+    A Poisson-disk subset with a radius sized for n_points on the given
+    surface area; the radius shrinks while too few points survive, and a
+    uniform random choice trims any excess (which keeps the spread even).
     """
     if len(points) <= n_points:
         return np.arange(len(points))
-    low, high = box.diagonal * 1e-6, box.diagonal
-    best = _one_per_cell(points, high, box.minimum)
-    for _ in range(40):
-        middle = np.sqrt(low * high)
-        kept = _one_per_cell(points, middle, box.minimum)
-        if len(kept) > n_points:
-            low = middle
-        else:
-            high = middle
-            best = kept
-            if len(kept) >= 0.98 * n_points:
-                break
-    return best
+    radius = np.sqrt(PACKING * area / n_points)
+    kept = poisson_disk_subset(points, radius, rng)
+    for _ in range(4):
+        if len(kept) >= n_points:
+            break
+        radius *= 0.97 * np.sqrt(len(kept) / n_points)
+        kept = poisson_disk_subset(points, radius, rng)
+    if len(kept) > n_points:
+        kept = np.sort(rng.choice(kept, size=n_points, replace=False))
+    return kept
 
 
 def sample_surface_points(triangles: np.ndarray, box: Box, n_points: int,
@@ -152,9 +171,10 @@ def sample_surface_points(triangles: np.ndarray, box: Box, n_points: int,
     normals = unit_normals(triangles)
     offset = BURIED_TEST_OFFSET * box.diagonal
     batches = []
-    count = 0
+    count = drawn = 0
     for _ in range(50):
         batch, faces = sample_on_triangles(triangles, wanted, rng, return_faces=True)
+        drawn += wanted
         keep = box.contains(batch)
         batch, outward = batch[keep], np.zeros((int(keep.sum()), 3))
         if inside is not None and len(batch):
@@ -169,5 +189,7 @@ def sample_surface_points(triangles: np.ndarray, box: Box, n_points: int,
     if len(points) == 0:
         raise ValueError("the surface inside the scene box has no area"
                          + (" outside the geometry" if inside is not None else ""))
-    kept = thin_uniform(points, n_points, box)
+    # The kept share of the draws estimates the outer area inside the box.
+    area = triangle_areas(triangles).sum() * count / drawn
+    kept = thin_uniform(points, n_points, area, rng)
     return SurfacePoints(points=points[kept], outward=outward[kept])
