@@ -72,6 +72,33 @@ def test_multi_part_glb_keeps_distinct_textures_and_node_transforms(tmp_path):
     np.testing.assert_array_equal(by_centre[1].texture, image_blue)
 
 
+def test_gltf_with_separate_buffers(tmp_path):
+    box = trimesh.creation.box()
+    image = np.zeros((4, 4, 3), np.uint8)
+    image[:] = (9, 99, 199)
+    material = trimesh.visual.material.PBRMaterial(baseColorTexture=Image.fromarray(image),
+                                                   baseColorFactor=[255, 255, 255, 255])
+    box.visual = trimesh.visual.TextureVisuals(uv=np.random.default_rng(0).random((8, 2)), material=material)
+    for name, data in trimesh.Scene(box).export(file_type="gltf").items():
+        (tmp_path / name).write_bytes(data)
+    mesh = load_mesh(tmp_path / "model.gltf")
+    assert mesh.up_axis == "y"
+    (part,) = mesh.parts
+    np.testing.assert_array_equal(part.texture, image)
+    np.testing.assert_allclose(np.sort(part.vertices, axis=0), np.sort(box.vertices, axis=0))
+
+
+def test_tinted_base_colour_factor_is_applied_grey_one_ignored(tmp_path):
+    image = np.full((2, 2, 3), 200, np.uint8)
+    for factor, expected in (([255, 128, 0, 255], (200, 100, 0)), ([102, 102, 102, 255], (200, 200, 200))):
+        box = trimesh.creation.box()
+        material = trimesh.visual.material.PBRMaterial(baseColorTexture=Image.fromarray(image),
+                                                       baseColorFactor=factor)
+        box.visual = trimesh.visual.TextureVisuals(uv=np.zeros((8, 2)), material=material)
+        trimesh.Scene(box).export(tmp_path / "tint.glb")
+        np.testing.assert_allclose(load_mesh(tmp_path / "tint.glb").parts[0].texture[0, 0], expected, atol=1)
+
+
 def test_ply_vertex_colours_and_off_stl_plain(tmp_path):
     sphere = trimesh.creation.icosphere(subdivisions=1)
     colours = np.random.default_rng(3).integers(0, 255, (len(sphere.vertices), 4)).astype(np.uint8)
