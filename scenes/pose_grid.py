@@ -102,16 +102,15 @@ class PoseGrid:
         """
         coords = np.array(self.unravel(int(index)), dtype=np.int64)
         n_el, n_az = self.shape[3], self.shape[4]
-        found = []
-        for offset in POSITION_OFFSETS:
-            position = np.clip(coords[:3] + offset, 0, np.array(self.shape[:3]) - 1)
-            if np.array_equal(position, coords[:3]):
-                continue
-            for d_el, d_az in ROTATION_OFFSETS:
-                ie = int(np.clip(coords[3] + d_el, 0, n_el - 1))
-                ia = int((coords[4] + d_az) % n_az)
-                found.append(self.ravel(*position, ie, ia))
-        return np.unique(np.array(found, dtype=np.int64))
+        positions = np.clip(coords[:3] + POSITION_OFFSETS, 0, np.array(self.shape[:3]) - 1)
+        moved = np.any(positions != coords[:3], axis=1)
+        positions = positions[moved]
+        elevations = np.clip(coords[3] + ROTATION_OFFSETS[:, 0], 0, n_el - 1)
+        azimuths = (coords[4] + ROTATION_OFFSETS[:, 1]) % n_az
+        p = np.repeat(positions, len(ROTATION_OFFSETS), axis=0)
+        e = np.tile(elevations, len(positions))
+        a = np.tile(azimuths, len(positions))
+        return np.unique(np.ravel_multi_index((p[:, 0], p[:, 1], p[:, 2], e, a), self.shape)).astype(np.int64)
 
     def neighbours(self, index: int) -> np.ndarray:
         """(k,) int64 sorted valid neighbours of a pose (see neighbour_candidates)."""

@@ -57,10 +57,13 @@ def camera_box(box: Box, up_axis: str, config: SceneConfig) -> Box:
     """Where camera positions live: the box widened horizontally by
     camera_box_margin of its largest horizontal extent, raised by
     camera_box_top of its height; its floor camera_box_bottom of the height
-    above the box bottom with a ground (below the box, mirrored, without one)."""
+    above the box bottom with a ground (below the box, mirrored, without one).
+    The height used is at least a quarter of the largest horizontal extent."""
     up = AXES[up_axis]
     horizontal = [a for a in range(3) if a != up]
-    height = box.extent[up]
+    # A flat scene (terrain, a single plane) still gets room above it: heights
+    # count at least a quarter of the largest horizontal extent.
+    height = max(box.extent[up], 0.25 * max(box.extent[horizontal]))
     margin = config.camera_box_margin * max(box.extent[horizontal])
     minimum, maximum = box.minimum.copy(), box.maximum.copy()
     minimum[horizontal] -= margin
