@@ -183,9 +183,9 @@ def test_flat_plane_scene_gets_a_padded_box_and_room_above():
     plane = trimesh.Trimesh(vertices=[[-5, -5, 0], [5, -5, 0], [5, 5, 0], [-5, 5, 0]], faces=[[0, 1, 2], [0, 2, 3]])
     config = SceneConfig.from_dict({"path": "plane", "up_axis": "z", "ground": False})
     scene = build_scene(mesh_from_trimesh(plane), config, CAMERA)
-    np.testing.assert_allclose(scene.box.extent, [10, 10, 0.05])  # 0.5% of the extent each side
-    # Height counted as a quarter of the width (2.5): top at 0.025 + 0.4 * 2.5.
-    assert scene.camera_box.maximum[2] == pytest.approx(0.025 + config.camera_box_top * 2.5)
+    np.testing.assert_allclose(scene.box.extent, [10, 10, 0.1])  # padded by 0.5% of the extent each side
+    # Height counted as a quarter of the width (2.5): top at 0.05 + 0.4 * 2.5.
+    assert scene.camera_box.maximum[2] == pytest.approx(0.05 + config.camera_box_top * 2.5)
     for pose in scene.start_poses:
         frame = scene.render_pose(int(pose))
         points = back_project(frame.depth, frame.world_T_cam, scene.K, frame.mask)
