@@ -73,3 +73,26 @@ def test_missing_file_in_config_names_the_file(tmp_path):
     config = ScenesConfig.from_dict({"files": [str(tmp_path / "absent.glb")]}, {"grid_poses": 800})
     with pytest.raises(MeshError, match="absent.glb"):
         load_scenes(config)
+
+
+@pytest.mark.parametrize("preset,size", [("tiny", (36, 64)), ("cpu", (90, 160)), ("paper", (256, 456))])
+@pytest.mark.parametrize("group", ["procedural", "monuments", "files"])
+def test_hydra_scene_groups_compose_with_every_preset(preset, size, group, tmp_path, monkeypatch):
+    from hydra import compose, initialize_config_dir
+
+    monkeypatch.chdir(tmp_path)  # paths must not depend on the working directory
+    overrides = [f"preset={preset}", f"scene={group}"]
+    if group == "files":
+        overrides.append("scene.files=[meshes/a.obj,/data/b.ply]")
+    with initialize_config_dir(config_dir=str(PROJECT_ROOT / "conf"), version_base=None):
+        cfg = compose("config", overrides=overrides)
+    config = ScenesConfig.from_cfg(cfg)
+    assert (config.camera.height, config.camera.width, config.camera.fov_deg) == (*size, 60.0)
+    if group == "procedural":
+        assert {s.family for s in config.scenes} == {"castle", "temple", "village"}
+    elif group == "monuments":
+        assert len(config.scenes) == 8
+        assert all(s.path.startswith(str((PROJECT_ROOT / ".." / "shared" / "scenes").resolve())) for s in config.scenes)
+        assert all(s.ground and s.up_axis == "auto" for s in config.scenes)
+    else:
+        assert [s.path for s in config.scenes] == [str(PROJECT_ROOT / "meshes" / "a.obj"), "/data/b.ply"]
