@@ -31,21 +31,21 @@ class SelfAttention(nn.Module):
     def forward(self, x: torch.Tensor, key_mask: torch.Tensor | None = None) -> torch.Tensor:
         *lead, tokens, width = x.shape
         head_width = width // self.heads
-        qkv = self.qkv(x).reshape(*lead, tokens, 3, self.heads, head_width)
-        q, k, v = qkv.movedim(-3, 0).movedim(-2, -3).unbind(0)   # (..., heads, T, hw)
-        mask = None
+        flat = x.reshape(-1, tokens, width)
+        qkv = self.qkv(flat).view(flat.shape[0], tokens, 3, self.heads, head_width)
+        q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)            # (N, heads, T, hw)
         if key_mask is not None:
-            mask = key_mask[..., None, None, :]
-        if mask is None:
+            key_mask = key_mask.reshape(-1, tokens)
+        if key_mask is None or bool(key_mask.all()):
             attended = nn.functional.scaled_dot_product_attention(q, k, v)
         else:
-            scores = (q @ k.transpose(-1, -2)) * head_width ** -0.5
-            # A finite fill keeps fully masked rows finite; multiplying by the
-            # mask then zeroes them (and leaves other rows unchanged).
-            scores = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
-            weights = torch.softmax(scores, dim=-1) * mask
-            attended = weights @ v
-        attended = attended.movedim(-3, -2).reshape(*lead, tokens, width)
+            # A set without any real key would give NaN; it attends to all its
+            # (padding) keys instead and its update is then zeroed.
+            empty = ~key_mask.any(dim=-1, keepdim=True)
+            mask = (key_mask | empty)[..., None, None, :]
+            attended = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+            attended = attended.masked_fill(empty[..., None, None], 0.0)
+        attended = attended.transpose(1, 2).reshape(*lead, tokens, width)
         return self.out(attended)
 
 

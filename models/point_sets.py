@@ -66,19 +66,23 @@ def knn(queries: torch.Tensor, points: torch.Tensor, mask: torch.Tensor, k: int,
     Returns ``(offsets (B, Q, k, 3) = query - neighbour, found (B, Q, k) bool)``;
     slots beyond the number of valid points have found False and offset 0.
     Queries are processed ``chunk`` at a time (cdist + topk) to bound memory.
+    Coordinates must be far below 1e5 in magnitude (normalised units are ~1).
     """
     batch, num_queries, _ = queries.shape
     size = points.shape[1]
     take = min(k, size)
+    # Moving invalid points far away is cheaper than masking every distance
+    # matrix; their distance then marks them as not found.
+    far = 1e6
+    placed = torch.where(mask[..., None], points, torch.full_like(points, far))
     offsets, found = [], []
     for start in range(0, num_queries, chunk):
         block = queries[:, start:start + chunk]
-        distance = torch.cdist(block, points)
-        distance = distance.masked_fill(~mask[:, None, :], float("inf"))
+        distance = torch.cdist(block, placed)
         nearest, index = distance.topk(take, dim=2, largest=False, sorted=False)
         flat_index = index + (torch.arange(batch, device=points.device) * size)[:, None, None]
         neighbours = points.reshape(-1, 3)[flat_index]
-        hit = torch.isfinite(nearest)
+        hit = nearest < 0.5 * far
         offset = torch.where(hit[..., None], block[:, :, None] - neighbours,
                              torch.zeros_like(neighbours))
         offsets.append(offset)

@@ -41,10 +41,10 @@ models:
     azimuth_bins: 14
     sh_degrees: 8
   occupancy:
-    k: 16
+    k: 8
     num_scales: 3
     downsample: 4
-    surface_points: 8192
+    surface_points: 4096
     local_width: 32
     local_heads: 2
     local_layers: 1

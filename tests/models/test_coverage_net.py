@@ -181,3 +181,29 @@ def test_learning_halves_the_coverage_loss_on_fixed_examples():
     with torch.no_grad():
         final = loss_now().item()
     assert final < 0.5 * initial, (initial, final)
+
+
+def test_candidate_gains_equal_the_pieces_and_batching_over_cameras():
+    from models.candidate_gains import candidate_gains
+    torch.manual_seed(3)
+    net = CoverageNet(TINY).eval()
+    height, width = 18, 32
+    proxies = torch.rand(300, 3) * 2 - 1
+    occupancy = torch.rand(300)
+    history = torch.randn(300, 64)
+    poses = cameras(5, seed=4)
+    K = intrinsics(height, width)
+    with torch.no_grad():
+        result = candidate_gains(net, proxies, occupancy, history, poses, K, height, width,
+                                 torch.Generator().manual_seed(0))
+        samples = result.samples
+        assert result.gains.shape == (5,) and result.visibility.shape == (5, TINY.num_samples)
+        for c in range(5):
+            tokens = torch.cat([samples.points[c], samples.occupancy[c, :, None]], -1)[None, None]
+            out = net(tokens, history[samples.indices[c]][None, None], poses[None, c:c + 1, :3, 3])
+            gain = coverage_gain(out.visibility, tokens[..., :3], poses[None, c:c + 1, :3, 3],
+                                 samples.volume[None, c:c + 1], TINY.tau)
+            expected = gain[0, 0] if samples.volume[c] > 0 else torch.tensor(0.0)
+            torch.testing.assert_close(result.gains[c], expected, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="history_features"):
+        candidate_gains(net, proxies, occupancy, history[:, :16], poses, K, height, width)
