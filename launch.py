@@ -44,11 +44,9 @@ def evaluate_task(cfg: DictConfig) -> None:
     from evaluation.config import EvaluationConfig
     from scenes.config import ScenesConfig
 
-    if "evaluation" not in cfg:
-        raise ConfigError("evaluation", "section is missing (compose a preset)")
-    config = EvaluationConfig.from_dict(_plain(cfg.evaluation), policy=_plain(cfg.get("policy")),
-                                        seed=_plain(cfg.get("seed", 0)))
-    scenes_config = ScenesConfig.from_cfg(_plain(cfg))
+    plain = _plain(cfg)
+    config = EvaluationConfig.from_cfg(plain)
+    scenes_config = ScenesConfig.from_cfg(plain)
     check_scene_files(scenes_config)
     run_dir = run_dir_of(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)

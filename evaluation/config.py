@@ -167,6 +167,19 @@ class EvaluationConfig:
             write_trajectories=bool(d.get("write_trajectories", True)),
         )
 
+    @staticmethod
+    def from_cfg(cfg: Mapping[str, Any]) -> "EvaluationConfig":
+        """From a composed config (plain dict or DictConfig): its ``evaluation``
+        section, the top-level ``policy`` and ``seed`` keys."""
+        if "evaluation" not in cfg or cfg["evaluation"] is None:
+            raise ConfigError("evaluation", "section is missing (compose a preset)")
+        section = cfg["evaluation"]
+        plain = {str(key): section[key] for key in section}
+        policy = cfg.get("policy")
+        if policy is not None and not isinstance(policy, str):
+            policy = [str(name) for name in policy]
+        return EvaluationConfig.from_dict(plain, policy=policy, seed=cfg.get("seed", 0))
+
     def as_dict(self) -> dict:
         """JSON-ready copy, recorded in every output."""
         out = {}

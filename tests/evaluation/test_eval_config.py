@@ -63,3 +63,11 @@ def test_missing_key_is_named():
     with pytest.raises(ConfigError, match="is missing") as error:
         EvaluationConfig.from_dict(section, policy="random")
     assert error.value.key == "evaluation.steps"
+
+
+def test_from_cfg_reads_the_section_and_the_top_level_keys():
+    config = EvaluationConfig.from_cfg({"evaluation": SECTION, "policy": ["oracle"], "seed": 3})
+    assert config.policies == ("oracle",) and config.seed == 3
+    with pytest.raises(ConfigError) as error:
+        EvaluationConfig.from_cfg({"policy": "random"})
+    assert error.value.key == "evaluation"
