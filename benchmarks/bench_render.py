@@ -4,7 +4,9 @@ and procedural scenes, at 456x256 (paper) and at the cpu preset size.
 Run on one core (the target is a 456x256 textured frame in < 50 ms there):
     taskset -c 0 python benchmarks/bench_render.py [--frames 30] [--scenes NAME ...]
 Each scene renders the same poses (its start poses, then seeded valid grid
-poses) at both sizes in one run, so the ratio column compares like with like.
+poses) at both sizes in one run, so the ratio column compares like with like;
+"nearest/bilinear" times the nearest-texel lookup against the default
+bilinear one, frame by frame alternately, at 456x256.
 """
 
 from __future__ import annotations
@@ -29,16 +31,21 @@ def _poses(scene, count: int, seed: int = 0) -> np.ndarray:
     return np.concatenate([scene.start_poses, extra])[:count]
 
 
-def _time_frames(scene, poses) -> tuple[float, float, float]:
-    """(median ms, min ms, mean hit fraction) over the poses, after one warm-up frame."""
+def _time_frames(scene, poses) -> tuple[float, float, float, float]:
+    """(median ms, min ms, mean hit fraction, median ms with nearest-texel lookup)
+    over the poses, after one warm-up frame. Bilinear (the default) and
+    nearest frames alternate pose by pose, so machine noise hits both alike."""
     scene.render_pose(int(poses[0]))
-    times, hits = [], []
+    times, nearest, hits = [], [], []
     for pose in poses:
-        start = time.perf_counter()
-        frame = scene.render_pose(int(pose))
-        times.append(1000.0 * (time.perf_counter() - start))
+        for bilinear, sink in ((True, times), (False, nearest)):
+            scene.renderer.bilinear = bilinear
+            start = time.perf_counter()
+            frame = scene.render_pose(int(pose))
+            sink.append(1000.0 * (time.perf_counter() - start))
         hits.append(frame.mask.mean())
-    return float(np.median(times)), float(np.min(times)), float(np.mean(hits))
+    scene.renderer.bilinear = True
+    return float(np.median(times)), float(np.min(times)), float(np.mean(hits)), float(np.median(nearest))
 
 
 def main(argv=None) -> None:
@@ -56,7 +63,7 @@ def main(argv=None) -> None:
     print(f"command: python {' '.join([Path(sys.argv[0]).as_posix()] + sys.argv[1:])}  "
           f"(CPU cores available to this process: {affinity})")
     header = f"{'scene':34s} {'faces':>7s} {'parts':>5s} | " + " | ".join(
-        f"{name:>13s} med/min ms" for name in SIZES) + " | ratio | hit"
+        f"{name:>13s} med/min ms" for name in SIZES) + " | ratio | nearest/bilinear | hit"
     print(header)
     print("-" * len(header))
     rows = []
@@ -67,11 +74,11 @@ def main(argv=None) -> None:
             scene = build_scene(mesh, config, CameraConfig(height, width, 60.0, 10_000))
             poses = _poses(scene, args.frames)
             results.append(_time_frames(scene, poses))
-        (paper_med, paper_min, hit), (cpu_med, cpu_min, _) = results
+        (paper_med, paper_min, hit, paper_nearest), (cpu_med, cpu_min, _, _) = results
         rows.append(paper_med)
         print(f"{config.name:34s} {scene.mesh.n_faces:7d} {len(scene.mesh.parts):5d} | "
               f"{paper_med:13.1f} / {paper_min:5.1f}   | {cpu_med:13.1f} / {cpu_min:5.1f}   | "
-              f"{paper_med / cpu_med:5.1f} | {hit:.2f}")
+              f"{paper_med / cpu_med:5.1f} | {paper_nearest / paper_med:16.2f} | {hit:.2f}")
     print(f"median over scenes at 456x256: {np.median(rows):.1f} ms/frame (target < 50 ms on one core)")
 
 

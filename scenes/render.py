@@ -38,8 +38,10 @@ def _camera_rays(height: int, width: int, K_bytes: bytes) -> np.ndarray:
 class Renderer:
     """Renders frames of one SceneGeometry; appearance tables are built once."""
 
-    def __init__(self, geometry: SceneGeometry, up_axis: str, shading: Shading = Shading()):
+    def __init__(self, geometry: SceneGeometry, up_axis: str, shading: Shading = Shading(),
+                 bilinear: bool = True):
         self.geometry = geometry
+        self.bilinear = bilinear
         self.shading = shading
         self.sun = forward_vector(shading.sun_elevation_deg, shading.sun_azimuth_deg, up_axis)
         n_faces = len(geometry.triangles)
@@ -95,9 +97,27 @@ class Renderer:
             tex_v -= np.floor(tex_v)
             size = self.face_texture_size.take(f, axis=0)
             h, w = size[:, 0], size[:, 1]
-            col = np.minimum((tex_u * w).astype(np.int64), w - 1)
-            row = np.minimum(((1.0 - tex_v) * h).astype(np.int64), h - 1)
-            albedo[rows] = self.texels.take(self.face_texel_offset.take(f) + row * w + col, axis=0)
+            base = self.face_texel_offset.take(f)
+            if not self.bilinear:
+                col = np.minimum((tex_u * w).astype(np.int64), w - 1)
+                row = np.minimum(((1.0 - tex_v) * h).astype(np.int64), h - 1)
+                albedo[rows] = self.texels.take(base + row * w + col, axis=0)
+                return albedo
+            # Bilinear between the four nearest texel centres, wrapping round
+            # (glTF's default REPEAT): colours vary smoothly with sub-pixel
+            # motion, as photometric matching between views expects.
+            x = tex_u * w - 0.5
+            y = (1.0 - tex_v) * h - 0.5
+            x0, y0 = np.floor(x), np.floor(y)
+            fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+            x0 = x0.astype(np.int64) % w
+            y0 = y0.astype(np.int64) % h
+            x1, y1 = (x0 + 1) % w, (y0 + 1) % h
+            top = base + y0 * w
+            bottom = base + y1 * w
+            texels = self.texels
+            albedo[rows] = ((1 - fy) * ((1 - fx) * texels.take(top + x0, axis=0) + fx * texels.take(top + x1, axis=0))
+                            + fy * ((1 - fx) * texels.take(bottom + x0, axis=0) + fx * texels.take(bottom + x1, axis=0)))
         return albedo
 
     def render(self, world_T_cam: np.ndarray, K: np.ndarray, height: int, width: int) -> Frame:

@@ -122,3 +122,23 @@ def test_render_rejects_bad_pose():
     bad[0, 3] = np.nan
     with pytest.raises(ValueError, match="world_T_cam"):
         renderer.render(bad, K, H, W)
+
+
+def test_bilinear_texture_lookup_interpolates_between_texel_centres():
+    texture = np.array([[[0, 0, 0], [240, 240, 240]]], np.uint8)  # 1 x 2 texels
+    # u runs from 0.25 (first texel centre) to 0.75 (second) across the wall, along +y.
+    wall = _quad([[0, -1, -1], [0, -1, 1], [0, 1, 1], [0, 1, -1]],
+                 uv=np.array([[0.25, 0], [0.25, 1], [0.75, 1], [0.75, 0.0]]), texture=texture)
+    pose = world_T_cam_from_pose([-1.5, 0, 0], 0.0, 0.0, "z")
+    frame = _renderer([wall], shading=Shading(ambient=1.0)).render(pose, K, H, W)
+    row = H // 2
+    columns = np.flatnonzero(frame.mask[row])
+    rays = pixel_rays(H, W, K)[row, columns]
+    # World y of each hit (camera x is world -y), hence u and the expected grey.
+    y = -rays[:, 0] * 1.5
+    # u = 0.5 + y / 4, texel coordinate x = 2u - 0.5 = (1 + y) / 2 between the two centres.
+    expected = 240 * (1 + y) / 2
+    np.testing.assert_allclose(frame.rgb[row, columns, 0], expected, atol=1.0)
+    nearest = Renderer(SceneGeometry(SceneMesh((wall,), "test", "z")), "z", Shading(ambient=1.0), bilinear=False)
+    steps = nearest.render(pose, K, H, W).rgb[row, columns, 0]
+    assert set(np.unique(steps)) == {0, 240}
