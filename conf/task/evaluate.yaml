@@ -3,8 +3,8 @@
 # coverage. Sizes (points, steps, starts, voxels) come from the preset's
 # `evaluation:` section; this file sets the protocol choices.
 task_name: evaluate
-# Which policies to run, in report order: a name, a comma-separated string or
-# a list, e.g. `policy=random` or `policy=[random,oracle]`.
+# Which policies to run, in report order: a name or a list, e.g.
+# `policy=random` or `policy=[random,oracle]` (see docs/evaluation.md).
 policy: [random, volumetric, oracle]
 evaluation:
   # visibility: frustum + range + depth test; backprojection: the authors' protocol.
