@@ -133,7 +133,7 @@ class OccupancyNetConfig:
     head_width: int = 256
     head_layers: int = 3
     sh_degrees: int = 8              # must match models.history.sh_degrees
-    knn_chunk: int = 4096            # queries per cdist/topk chunk (memory bound)
+    knn_chunk: int = 4096            # queries per chunk (kNN and local features; memory bound)
 
     @property
     def history_features(self) -> int:

@@ -77,6 +77,11 @@ class DepthNet(nn.Module):
         if source_world_T_cam.shape != (batch, sources, 4, 4):
             raise ValueError(f"source_world_T_cam must be ({batch}, {sources}, 4, 4), "
                              f"got {tuple(source_world_T_cam.shape)}")
+        if K.shape != (batch, 3, 3):
+            raise ValueError(f"K must be ({batch}, 3, 3), got {tuple(K.shape)}")
+        if target_world_T_cam.shape != (batch, 4, 4):
+            raise ValueError(f"target_world_T_cam must be ({batch}, 4, 4), "
+                             f"got {tuple(target_world_T_cam.shape)}")
         images = torch.cat([target_rgb[:, None], source_rgb], dim=1).flatten(0, 1)
         half, quarter = self.matching(images)
         half = half.unflatten(0, (batch, sources + 1))[:, 0]

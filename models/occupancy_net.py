@@ -86,15 +86,21 @@ class OccupancyNet(nn.Module):
             raise ValueError(f"history_features must be {(*query.shape[:2], cfg.history_features)}"
                              f", got {tuple(history_features.shape)}")
         mask = as_point_mask(surface_mask, surface.shape[1])
-        parts = []
-        for encoder, (points, points_mask) in zip(self.local,
-                                                  self.surface_scales(surface, mask)):
-            offsets, found = knn(query, points, points_mask, cfg.k, cfg.knn_chunk)
-            parts.append(encoder(offsets, found))
+        scales = self.surface_scales(surface, mask)
         cloud, cloud_mask = hash_subsample(surface, mask, 1, capacity=cfg.global_points,
                                            seed=cfg.num_scales)
         global_feature = self.global_encoder(cloud, cloud_mask)               # (B, G)
-        parts.append(global_feature[:, None].expand(-1, query.shape[1], -1))
-        parts.append(self.point(query))
-        parts.append(self.history(history_features))
-        return torch.sigmoid(self.head(torch.cat(parts, dim=-1))).squeeze(-1)
+        # Queries go through the local pipeline a chunk at a time, which bounds
+        # the (chunk, k, width) activations at inference over all proxies.
+        outputs = []
+        for start in range(0, query.shape[1], cfg.knn_chunk):
+            block = query[:, start:start + cfg.knn_chunk]
+            parts = []
+            for encoder, (points, points_mask) in zip(self.local, scales):
+                offsets, found = knn(block, points, points_mask, cfg.k, cfg.knn_chunk)
+                parts.append(encoder(offsets, found))
+            parts.append(global_feature[:, None].expand(-1, block.shape[1], -1))
+            parts.append(self.point(block))
+            parts.append(self.history(history_features[:, start:start + cfg.knn_chunk]))
+            outputs.append(self.head(torch.cat(parts, dim=-1)).squeeze(-1))
+        return torch.sigmoid(torch.cat(outputs, dim=1))

@@ -180,6 +180,7 @@ def test_learning_halves_the_coverage_loss_on_fixed_examples():
         optimiser.step()
     with torch.no_grad():
         final = loss_now().item()
+    print(f"coverage loss {initial:.3f} -> {final:.3f}")
     assert final < 0.5 * initial, (initial, final)
 
 

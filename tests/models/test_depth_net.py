@@ -78,4 +78,17 @@ def test_learning_self_supervised_depth_reaches_abs_rel_below_015():
     truth = depth[held_out][None, None]
     valid = truth > 0
     abs_rel = ((prediction.depth - truth).abs() / truth)[valid].mean().item()
+    print(f"held-out abs rel = {abs_rel:.3f}")
     assert abs_rel < 0.15, abs_rel
+
+
+def test_without_sources_the_cost_volume_is_empty_and_the_net_still_predicts():
+    net = DepthNet(SMALL).eval()
+    with torch.no_grad():
+        out = net(torch.rand(1, 3, 36, 64), torch.rand(1, 0, 3, 36, 64), torch.eye(4)[None],
+                  torch.eye(4).expand(1, 0, 4, 4), intrinsics(36, 64, batch_shape=(1,)))
+    assert out.cost.abs().max() == 0 and out.depth.shape == (1, 1, 36, 64)
+    assert torch.isfinite(out.depth).all()
+    with pytest.raises(ValueError, match="K must be"):
+        net(torch.rand(1, 3, 36, 64), torch.rand(1, 0, 3, 36, 64), torch.eye(4)[None],
+            torch.eye(4).expand(1, 0, 4, 4), intrinsics(36, 64))

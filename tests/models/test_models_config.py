@@ -77,3 +77,12 @@ def test_shapes_and_dtypes_for_every_preset(name):
             torch.rand(1, 3, samples, 4), torch.randn(1, 3, samples, n_sh), torch.randn(1, 3, 3))
         assert coverage.visibility.shape == (1, 3, samples)
         assert coverage.coefficients.shape == (1, 3, samples, n_sh)
+
+
+def test_from_cfg_reads_the_models_section_of_a_composed_config():
+    from omegaconf import OmegaConf
+    document = OmegaConf.load(PRESETS / "cpu.yaml")
+    cfg = ModelsConfig.from_cfg(document)
+    assert cfg.depth.num_planes == document.models.depth.num_planes
+    assert cfg.depth.decoder_channels == tuple(document.models.depth.decoder_channels)
+    assert cfg.history.num_coefficients == 64

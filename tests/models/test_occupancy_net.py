@@ -119,7 +119,7 @@ def test_learning_fits_a_box_occupancy_from_its_surface():
     def inside(q):
         return ((q >= lows) & (q <= highs)).all(dim=-1).float()
 
-    for _ in range(250):
+    for _ in range(150):
         query = (torch.rand(1, 512, 3, generator=generator) * 1.2 - 0.6)
         prediction = net(query, surface, counts, torch.zeros(1, 512, 64))
         loss = ((prediction - inside(query)) ** 2).mean()
@@ -131,4 +131,17 @@ def test_learning_fits_a_box_occupancy_from_its_surface():
         predicted = net.eval()(held_out, surface, counts, torch.zeros(1, 4000, 64)) > 0.5
     truth = inside(held_out) > 0.5
     iou = (predicted & truth).sum().item() / (predicted | truth).sum().item()
+    print(f"held-out IoU = {iou:.3f}")
     assert iou > 0.8, iou
+
+
+def test_query_chunking_does_not_change_the_output():
+    from dataclasses import replace
+    torch.manual_seed(4)
+    net = OccupancyNet(replace(TINY, knn_chunk=4096)).eval()
+    chunked = OccupancyNet(replace(TINY, knn_chunk=7)).eval()
+    chunked.load_state_dict(net.state_dict())
+    query, surface, history = torch.rand(1, 50, 3), torch.rand(1, 80, 3), torch.randn(1, 50, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(chunked(query, surface, torch.tensor([80]), history),
+                                   net(query, surface, torch.tensor([80]), history))
