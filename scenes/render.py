@@ -35,6 +35,24 @@ def _camera_rays(height: int, width: int, K_bytes: bytes) -> np.ndarray:
     return pixel_rays(height, width, K).reshape(-1, 3)
 
 
+_LOW = np.uint32(0x00FF00FF)
+_HALF = np.uint32(0x00800080)  # rounds both slots to nearest
+
+
+def _lerp_rgba(a: np.ndarray, b: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Per-channel a + (b - a) * weight / 256 of packed RGBA uint32 texels.
+
+    Two channels at a time in 16-bit slots of one uint32 (R|B, then G|A):
+    255 * 256 fits a slot, so integer lerps of all four channels take four
+    multiplies per texel instead of twelve float ones on strided data
+    (rounded to nearest, 255 * 256 + 128 still fits a slot).
+    """
+    inverse = np.uint32(256) - weight
+    red_blue = (((a & _LOW) * inverse + (b & _LOW) * weight + _HALF) >> 8) & _LOW
+    green_alpha = ((((a >> 8) & _LOW) * inverse + ((b >> 8) & _LOW) * weight + _HALF) >> 8) & _LOW
+    return red_blue | (green_alpha << 8)
+
+
 class Renderer:
     """Renders frames of one SceneGeometry; appearance tables are built once."""
 
@@ -53,7 +71,11 @@ class Renderer:
         self.face_textured = np.zeros(n_faces, dtype=bool)
         self.face_texture_size = np.ones((n_faces, 2), dtype=np.int64)  # (h, w)
         self.face_texel_offset = np.zeros(n_faces, dtype=np.int64)
-        texels, n_texels, offset = [], 0, 0
+        # Bilinear lookups use a second table of the images padded by one
+        # wrapped texel on every side, so the four neighbours of any sample
+        # are in range without modulo arithmetic per pixel.
+        self.face_padded_offset = np.zeros(n_faces, dtype=np.int64)
+        texels, padded, n_texels, n_padded, offset = [], [], 0, 0, 0
         for part in geometry.mesh.parts:
             faces = slice(offset, offset + len(part.faces))
             offset += len(part.faces)
@@ -63,13 +85,21 @@ class Renderer:
                 self.face_textured[faces] = True
                 self.face_texture_size[faces] = (h, w)
                 self.face_texel_offset[faces] = n_texels
+                self.face_padded_offset[faces] = n_padded
                 texels.append(part.texture.reshape(-1, 3))
+                padded.append(np.pad(part.texture, ((1, 1), (1, 1), (0, 0)), mode="wrap").reshape(-1, 3))
                 n_texels += h * w
+                n_padded += (h + 2) * (w + 2)
             elif part.vertex_colors is not None:
                 self.corner_colours[faces] = part.vertex_colors[part.faces]
             else:
                 self.corner_colours[faces] = part.face_colors[:, None, :]
         self.texels = np.concatenate(texels) if texels else np.zeros((1, 3), np.uint8)
+        # Packed as one uint32 (RGBA) per texel: a 1-D gather moves a texel at once.
+        padded_rgb = np.concatenate(padded) if padded else np.zeros((1, 3), np.uint8)
+        rgba = np.zeros((len(padded_rgb), 4), dtype=np.uint8)
+        rgba[:, :3] = padded_rgb
+        self.padded_texels = rgba.view(np.uint32).reshape(-1)
         self.any_colour_faces = bool((~self.face_textured).any())
         self.face_sun = (geometry.face_normals @ self.sun).astype(np.float32)
 
@@ -97,27 +127,28 @@ class Renderer:
             tex_v -= np.floor(tex_v)
             size = self.face_texture_size.take(f, axis=0)
             h, w = size[:, 0], size[:, 1]
-            base = self.face_texel_offset.take(f)
             if not self.bilinear:
                 col = np.minimum((tex_u * w).astype(np.int64), w - 1)
                 row = np.minimum(((1.0 - tex_v) * h).astype(np.int64), h - 1)
-                albedo[rows] = self.texels.take(base + row * w + col, axis=0)
+                albedo[rows] = self.texels.take(self.face_texel_offset.take(f) + row * w + col, axis=0)
                 return albedo
             # Bilinear between the four nearest texel centres, wrapping round
             # (glTF's default REPEAT): colours vary smoothly with sub-pixel
             # motion, as photometric matching between views expects.
-            x = tex_u * w - 0.5
-            y = (1.0 - tex_v) * h - 0.5
+            x = tex_u * w.astype(np.float32) - 0.5
+            y = (1.0 - tex_v) * h.astype(np.float32) - 0.5
             x0, y0 = np.floor(x), np.floor(y)
             fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-            x0 = x0.astype(np.int64) % w
-            y0 = y0.astype(np.int64) % h
-            x1, y1 = (x0 + 1) % w, (y0 + 1) % h
-            top = base + y0 * w
-            bottom = base + y1 * w
-            texels = self.texels
-            albedo[rows] = ((1 - fy) * ((1 - fx) * texels.take(top + x0, axis=0) + fx * texels.take(top + x1, axis=0))
-                            + fy * ((1 - fx) * texels.take(bottom + x0, axis=0) + fx * texels.take(bottom + x1, axis=0)))
+            stride = w + 2
+            # Padded coordinates: texel -1 is column 0, texel w is column w + 1.
+            top = self.face_padded_offset.take(f) + (y0.astype(np.int64) + 1) * stride + x0.astype(np.int64) + 1
+            bottom = top + stride
+            t = self.padded_texels
+            wx = (fx[:, 0] * 256.0 + 0.5).astype(np.uint32)
+            wy = (fy[:, 0] * 256.0 + 0.5).astype(np.uint32)
+            upper = _lerp_rgba(t.take(top), t.take(top + 1), wx)
+            lower = _lerp_rgba(t.take(bottom), t.take(bottom + 1), wx)
+            albedo[rows] = _lerp_rgba(upper, lower, wy).view(np.uint8).reshape(-1, 4)[:, :3]
         return albedo
 
     def render(self, world_T_cam: np.ndarray, K: np.ndarray, height: int, width: int) -> Frame:
