@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import queue
 import threading
 import time
@@ -116,6 +117,8 @@ class MemorySampler:
         views = []
         for explorer in self._explorer_ids():
             table = self._read_commit_table(explorer)
+            if table is None:
+                continue
             for slot in range(table.shape[0]):
                 row = table[slot]
                 if row[layout.TRAJECTORY] >= 0 and row[layout.COMMITTED] > 0:
@@ -157,7 +160,7 @@ class MemorySampler:
             have_newest = frozenset(v.explorer_id for v, _, newest, _ in accepted if newest)
             items = draw_items(rng, kind, views, missing, self._n, self.with_newest, have_newest)
             if items:
-                read = [(view, index, newest, self._read_item(kind, view, index)) for view, index, newest in items]
+                read = [(v, i, nw, d) for (v, i, nw), d in zip(items, self._read_items(kind, items))]
                 fresh = {e: self._read_commit_table(e) for e in {v.explorer_id for v, *_ in read}}
                 for view, index, newest, data in read:
                     if fresh[view.explorer_id][view.slot, layout.GENERATION] == view.generation:
@@ -200,9 +203,14 @@ class MemorySampler:
             self._explorers_listed_at = now
         return self._explorers
 
-    def _read_commit_table(self, explorer: int) -> np.ndarray:
+    def _read_commit_table(self, explorer: int) -> np.ndarray | None:
+        """The explorer's commit table, or None while its writer is still creating it."""
         if explorer not in self._commit_arrays:
-            self._commit_arrays[explorer] = self.store.open_array(f"{layout.explorer_name(explorer)}/{layout.COMMIT}")
+            path = f"{layout.explorer_name(explorer)}/{layout.COMMIT}"
+            prefix = f"{self.store.root.path}/" if self.store.root.path else ""
+            if not sync(self.store.root.store.exists(f"{prefix}{path}/zarr.json")):
+                return None
+            self._commit_arrays[explorer] = self.store.open_array(path)
         return self._commit_arrays[explorer][...]
 
     def _array(self, explorer: int, slot: int, name: str) -> zarr.Array:
@@ -213,59 +221,70 @@ class MemorySampler:
             array = self._arrays[key] = self.store.open_array(path)
         return array
 
-    def _cached(self, key: tuple, load) -> np.ndarray:
+    def _read_items(self, kind: SamplingKind, items: list[tuple[SlotView, int, bool]]) -> list[dict]:
+        """The arrays of each item (plus '_step', '_frame', '_weights' ids), read in two concurrent
+        rounds: the step-table rows the items need, then all their data."""
+        schema, n = self.store.schema, self._n
+        steps = [index if kind.mode == "step" else frame_step(index, n) for _, index, _ in items]
+        try:
+            row_keys = [("steps", v.explorer_id, v.slot, v.generation, st) if st >= 0 else None
+                        for (v, _, _), st in zip(items, steps)]
+            missing = {k: (self._array(k[1], k[2], layout.STEPS), k[4]) for k in row_keys if k and not self._cache_has(k)}
+            for key, value in zip(missing, _gather(list(missing.values()))):
+                self._cache_put(key, value)
+            step_rows = [self._cache_get(k) if k else None for k in row_keys]
+            out: list[dict] = []
+            plan: list[tuple[int, str, zarr.Array, object, tuple | None]] = []
+            for i, ((view, index, _), step, row) in enumerate(zip(items, steps, step_rows)):
+                e, s = view.explorer_id, view.slot
+                data = {"_step": step, "_frame": index if kind.mode == "window" else -1,
+                        "_weights": view.begin_weights if row is None else int(row[layout.STEP_WEIGHTS])}
+                out.append(data)
+                for name in kind.arrays:
+                    spec, array = schema[name], self._array(e, s, name)
+                    if kind.mode == "window":
+                        plan.append((i, name, array, slice(index - kind.previous, index + kind.following + 1), None))
+                    elif spec.kind == "step":
+                        plan.append((i, name, array, step, None))
+                    elif spec.kind == "frame":
+                        plan.append((i, name, array, slice(step * n + 1, (step + 1) * n + 1), None))
+                    elif spec.kind == "slot":
+                        key = ("slot", e, s, view.generation, name)
+                        if self._cache_has(key):
+                            data[name] = self._cache_get(key)
+                        else:
+                            plan.append((i, name, array, Ellipsis, key))
+                    else:
+                        end = int(row[layout.STEP_FIXED_COLUMNS + schema.append_groups.index(spec.append_group)])
+                        plan.append((i, name, array, slice(0, end), None))
+            for (i, name, _, _, key), value in zip(plan, _gather([(a, sel) for _, _, a, sel, _ in plan])):
+                out[i][name] = value
+                if key is not None:
+                    self._cache_put(key, value)
+        except MemoryStoreError:
+            raise
+        except Exception as err:
+            where = sorted({f"{layout.explorer_name(v.explorer_id)}/{layout.slot_name(v.slot)}" for v, _, _ in items})
+            raise MemoryStoreError(f"reading items of {where} failed: {err!r}") from err
+        return out
+
+    def _read_item(self, kind: SamplingKind, view: SlotView, index: int) -> dict:
+        return self._read_items(kind, [(view, index, False)])[0]
+
+    def _cache_has(self, key: tuple) -> bool:
         with self._lock:
-            if key in self._cache:
-                self._cache.move_to_end(key)
-                return self._cache[key]
-        value = load()
+            return key in self._cache
+
+    def _cache_get(self, key: tuple) -> np.ndarray:
+        with self._lock:
+            self._cache.move_to_end(key)
+            return self._cache[key]
+
+    def _cache_put(self, key: tuple, value: np.ndarray) -> None:
         with self._lock:
             self._cache[key] = value
             while len(self._cache) > 4 * self._cache_slots:
                 self._cache.popitem(last=False)
-        return value
-
-    def _step_row(self, view: SlotView, step: int) -> np.ndarray:
-        key = ("steps", view.explorer_id, view.slot, view.generation, step)
-        return self._cached(key, lambda: self._array(view.explorer_id, view.slot, layout.STEPS)[step])
-
-    def _read_item(self, kind: SamplingKind, view: SlotView, index: int) -> dict:
-        """The arrays of one item; a dict with '_step', '_frame', '_weights' ids besides the data."""
-        schema, n = self.store.schema, self._n
-        e, s = view.explorer_id, view.slot
-        out: dict = {}
-        try:
-            if kind.mode == "window":
-                step = frame_step(index, n)
-                for name in kind.arrays:
-                    out[name] = self._array(e, s, name)[index - kind.previous:index + kind.following + 1]
-                out["_frame"] = index
-            else:
-                step = index
-                step_row = self._step_row(view, step)
-                for name in kind.arrays:
-                    spec = schema[name]
-                    array = self._array(e, s, name)
-                    if spec.kind == "step":
-                        out[name] = array[step]
-                    elif spec.kind == "frame":
-                        out[name] = array[step * n + 1:(step + 1) * n + 1]
-                    elif spec.kind == "slot":
-                        out[name] = self._cached(("slot", e, s, view.generation, name), lambda a=array: a[...])
-                    else:
-                        group = schema.append_groups.index(spec.append_group)
-                        end = int(step_row[layout.STEP_FIXED_COLUMNS + group])
-                        out[name] = array[:end]
-                out["_frame"] = -1
-            out["_step"] = step
-            out["_weights"] = view.begin_weights if step < 0 else int(self._step_row(view, step)[layout.STEP_WEIGHTS])
-        except MemoryStoreError:
-            raise
-        except Exception as err:
-            raise MemoryStoreError(
-                f"reading {layout.explorer_name(e)}/{layout.slot_name(s)} item {index} failed: {err!r}"
-            ) from err
-        return out
 
     def _assemble(self, kind_name: str, kind: SamplingKind, accepted: list) -> Batch:
         schema = self.store.schema
@@ -289,6 +308,15 @@ class MemorySampler:
             newest=col(lambda v, i, nw, d: nw, bool),
         )
         return Batch(kind=kind_name, arrays=arrays, ragged=ragged, ids=ids)
+
+
+def _gather(reads: list[tuple[zarr.Array, object]]) -> list[np.ndarray]:
+    """Read every (array, selection) concurrently: chunks decode in zarr's worker threads."""
+
+    async def gather():
+        return await asyncio.gather(*(array._async_array.getitem(selection) for array, selection in reads))
+
+    return list(sync(gather())) if reads else []
 
 
 class _Prefetcher:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 from typing import Mapping
 
 import numpy as np
 import zarr
+from zarr.core.sync import sync
 
 from memory_store import layout
 from memory_store.errors import DamagedStoreError, RecordError, WriterStateError
@@ -28,6 +30,16 @@ def _conform(spec: ArraySpec, value, shape: tuple[int, ...], what: str) -> np.nd
             raise RecordError(f"{what} '{spec.name}': dtype {array.dtype} cannot be stored as {target}")
         array = array.astype(target)
     return np.ascontiguousarray(array)
+
+
+def _write_all(writes: list[tuple[zarr.Array, object, np.ndarray]]) -> None:
+    """All the writes at once, so chunks compress in parallel (zarr encodes in worker threads);
+    returns once every one of them is stored."""
+
+    async def gather():
+        await asyncio.gather(*(array._async_array.setitem(selection, value) for array, selection, value in writes))
+
+    sync(gather())
 
 
 def _check_names(given: Mapping, specs: tuple[ArraySpec, ...], what: str) -> None:
@@ -127,10 +139,9 @@ class MemoryWriter:
 
         group = self._ensure_slot(slot)
         group.attrs.update({"trajectory": trajectory, "generation": int(row[layout.GENERATION]), **attrs})
-        for name, data in slot_data.items():
-            self._arrays[name][...] = data
-        for name, data in frame_data.items():
-            self._arrays[name][0] = data
+        writes = [(self._arrays[name], Ellipsis, data) for name, data in slot_data.items()]
+        writes += [(self._arrays[name], 0, data) for name, data in frame_data.items()]
+        _write_all(writes)
         return trajectory
 
     def write_step(self, record: StepRecord) -> None:
@@ -172,20 +183,20 @@ class MemoryWriter:
         weights_version = int(record.weights_version)
 
         first = step * n + 1
-        for name, data in frames.items():
-            self._arrays[name][first:first + n] = data
-        for name, data in rows.items():
-            self._arrays[name][step] = data
+        writes = [(self._arrays[name], slice(first, first + n), data) for name, data in frames.items()]
+        writes += [(self._arrays[name], step, data) for name, data in rows.items()]
         for s in schema.of_kind("append"):
             g = schema.append_groups.index(s.append_group)
             start = int(self._ends[g])
             if added[g]:
-                self._arrays[s.name][start:start + added[g]] = appends[s.name]
-        self._ends += added
+                writes.append((self._arrays[s.name], slice(start, start + int(added[g])), appends[s.name]))
+        ends = self._ends + added
         step_row = np.concatenate([
-            np.array([self.explorer_id, self._trajectory, step, weights_version], dtype=np.int64), self._ends,
+            np.array([self.explorer_id, self._trajectory, step, weights_version], dtype=np.int64), ends,
         ])
-        self._arrays[layout.STEPS][step] = step_row
+        writes.append((self._arrays[layout.STEPS], step, step_row))
+        _write_all(writes)
+        self._ends = ends
         # The commit marker goes last: a reader that sees committed = step + 1 finds all of the above.
         self._table[self._slot, layout.COMMITTED] = step + 1
         self._write_table()
@@ -238,7 +249,8 @@ class MemoryWriter:
         name = layout.slot_name(slot)
         group = self._group.require_group(name)
         try:
-            existing = set(group.array_keys())
+            with layout.quiet_numcodecs():
+                existing = set(group.array_keys())
         except Exception:
             existing = set()  # unreadable member metadata: every array is remade
         arrays: dict[str, zarr.Array] = {}

@@ -162,7 +162,8 @@ def test_writer_killed_at_a_random_moment(tmp_path):
     child.start()
     store = MemoryStore.open(url)
     deadline = time.monotonic() + 60
-    while not store.explorer_ids() or store.read_commit_table(1)[:, 2].sum() < 7:
+    commit_table = tmp_path / "memory.zarr" / "explorer_001" / "_commit" / "zarr.json"
+    while not commit_table.exists() or store.read_commit_table(1)[:, 2].sum() < 7:
         assert child.is_alive() and time.monotonic() < deadline
         time.sleep(0.02)
     time.sleep(float(np.random.default_rng().uniform(0.0, 0.3)))

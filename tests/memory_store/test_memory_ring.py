@@ -60,9 +60,9 @@ class _WriterBetweenReads(_Sampler):
         super().__init__(*args, **kwargs)
         self.writer, self.raced = writer, False
 
-    def _read_item(self, kind, view, index):
-        data = super()._read_item(kind, view, index)
-        if not self.raced and view.trajectory == 0:
+    def _read_items(self, kind, items):
+        data = super()._read_items(kind, items)
+        if not self.raced and any(view.trajectory == 0 for view, _, _ in items):
             self.raced = True
             tiny.begin(self.writer)  # invalidates slot 0 and overwrites its proxy points
         return data
