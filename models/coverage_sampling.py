@@ -62,6 +62,7 @@ def sample_in_frustums(proxies: torch.Tensor, occupancy: torch.Tensor,
 
     proxies (P, 3); occupancy (P,) in [0, 1]; world_T_cam (C, 4, 4) in the
     proxies' frame; K (3, 3) or (C, 3, 3) for images of (height, width).
+    The generator must live on the proxies' device.
     """
     if proxies.dim() != 2 or proxies.shape[-1] != 3:
         raise ValueError(f"proxies must be (P, 3), got {tuple(proxies.shape)}")
@@ -69,7 +70,7 @@ def sample_in_frustums(proxies: torch.Tensor, occupancy: torch.Tensor,
         raise ValueError(f"occupancy must be ({proxies.shape[0]},), got {tuple(occupancy.shape)}")
     in_view = frustum_mask(proxies, world_T_cam, K, height, width, max_depth)
     weights = torch.where(in_view & (occupancy > occupancy_threshold)[None],
-                          occupancy[None].to(torch.float64), torch.zeros((), dtype=torch.float64))
+                          occupancy[None].to(torch.float64), 0.0)
     cdf = weights.cumsum(dim=1)                                          # (C, P)
     volume = cdf[:, -1]
     cameras = world_T_cam.shape[0]
