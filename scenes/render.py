@@ -102,6 +102,8 @@ class Renderer:
         self.padded_texels = rgba.view(np.uint32).reshape(-1)
         self.any_colour_faces = bool((~self.face_textured).any())
         self.face_sun = (geometry.face_normals @ self.sun).astype(np.float32)
+        # n . x = face_plane on each face's plane; the camera sees the front when n . c > face_plane.
+        self.face_plane = np.einsum("fc,fc->f", geometry.face_normals, geometry.triangles[:, 0])
 
     def _albedo(self, face: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """(M, 3) float32 colours of hit points (``take`` beats fancy indexing here)."""
@@ -151,6 +153,16 @@ class Renderer:
             albedo[rows] = _lerp_rgba(upper, lower, wy).view(np.uint8).reshape(-1, 4)[:, :3]
         return albedo
 
+    def _face_light(self, camera_centre: np.ndarray) -> np.ndarray:
+        """(F,) float32 light factor of every face seen from a camera centre.
+
+        Faces are lit on the side the camera sees (two-sided shading): which
+        side that is depends on the face's plane only, not on the pixel.
+        """
+        front = self.geometry.face_normals @ camera_centre > self.face_plane
+        lambert = np.clip(np.where(front, self.face_sun, -self.face_sun), 0.0, 1.0)
+        return (self.shading.ambient + (1.0 - self.shading.ambient) * lambert).astype(np.float32)
+
     def render(self, world_T_cam: np.ndarray, K: np.ndarray, height: int, width: int) -> Frame:
         """One Frame (rgb, z-depth, mask) seen from world_T_cam with intrinsics K."""
         world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
@@ -168,12 +180,7 @@ class Renderer:
         rgb[:] = self.shading.sky_rgb
         if len(face):
             albedo = self._albedo(face, hits.bary_u.take(index), hits.bary_v.take(index))
-            normals = self.geometry.face_normals.take(face, axis=0)
-            # Faces are lit from the side the camera sees (two-sided shading).
-            toward = np.einsum("mc,mc->m", normals, directions.take(index, axis=0)) > 0
-            lambert = self.face_sun.take(face)
-            lambert = np.clip(np.where(toward, -lambert, lambert), 0.0, 1.0)
-            light = self.shading.ambient + (1.0 - self.shading.ambient) * lambert
+            light = self._face_light(world_T_cam[:3, 3]).take(face)
             rgb[index] = np.clip(albedo * light[:, None] + 0.5, 0, 255).astype(np.uint8)
         mask = np.zeros(height * width, dtype=bool)
         mask[index] = True

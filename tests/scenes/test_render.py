@@ -142,3 +142,17 @@ def test_bilinear_texture_lookup_interpolates_between_texel_centres():
     nearest = Renderer(SceneGeometry(SceneMesh((wall,), "test", "z")), "z", Shading(ambient=1.0), bilinear=False)
     steps = nearest.render(pose, K, H, W).rgb[row, columns, 0]
     assert set(np.unique(steps)) == {0, 240}
+
+
+def test_shading_is_two_sided_lambert_plus_ambient():
+    shading = Shading(sun_elevation_deg=10.0, sun_azimuth_deg=20.0, ambient=0.25)
+    grey = np.full((2, 3), 200, np.uint8)
+    wall = _quad([[0, -1, -1], [0, -1, 1], [0, 1, 1], [0, 1, -1]], face_colors=grey)  # normal -x
+    renderer = _renderer([wall], shading=shading)
+    for camera_x, seen_normal in ((-3.0, [-1.0, 0, 0]), (3.0, [1.0, 0, 0])):
+        azimuth = 0.0 if camera_x < 0 else 180.0
+        frame = renderer.render(world_T_cam_from_pose([camera_x, 0, 0], 0.0, azimuth, "z"), K, H, W)
+        expected = 200 * _light(np.array(seen_normal), shading)
+        assert frame.rgb[H // 2, W // 2, 0] == pytest.approx(expected, abs=1.0)
+    # The sun (azimuth 20) lights the +x side; the -x side gets ambient only.
+    assert _light(np.array([-1.0, 0, 0]), shading) == pytest.approx(0.25)
