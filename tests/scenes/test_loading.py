@@ -162,3 +162,20 @@ def test_shared_monument_keeps_its_textures_and_node_transform():
     assert shapes == {(512, 512, 3), (1024, 512, 3)}
     raw = trimesh.load(SHARED / "0ad_romans_triumphal_arch.glb", force="scene", process=False)
     np.testing.assert_allclose(np.concatenate(mesh.bounds()), raw.bounds.reshape(-1), atol=1e-6)
+
+
+def test_mesh_part_validation_names_the_part():
+    from scenes.mesh import MeshPart
+
+    vertices = np.eye(3)
+    faces = np.array([[0, 1, 2]])
+    with pytest.raises(MeshError, match="'wall'.*out of range"):
+        MeshPart(vertices=vertices, faces=np.array([[0, 1, 3]]), name="wall", face_colors=np.zeros((1, 3)))
+    with pytest.raises(MeshError, match="'wall'.*exactly one"):
+        MeshPart(vertices=vertices, faces=faces, name="wall", face_colors=np.zeros((1, 3)),
+                 vertex_colors=np.zeros((3, 3)))
+    with pytest.raises(MeshError, match="'wall'.*uv"):
+        MeshPart(vertices=vertices, faces=faces, name="wall", uv=np.zeros((2, 2)), texture=np.zeros((2, 2, 3)))
+    with pytest.raises(MeshError, match="'wall'.*NaN or infinite"):
+        MeshPart(vertices=np.array([[0, 0, 0], [1, 0, 0], [0, np.inf, 0]]), faces=faces, name="wall",
+                 face_colors=np.zeros((1, 3)))
