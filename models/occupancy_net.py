@@ -86,6 +86,10 @@ class OccupancyNet(nn.Module):
             raise ValueError(f"history_features must be {(*query.shape[:2], cfg.history_features)}"
                              f", got {tuple(history_features.shape)}")
         mask = as_point_mask(surface_mask, surface.shape[1])
+        if surface.shape[1] == 0:
+            # No surface yet (first step): one padding point keeps every set non-empty in shape.
+            surface = surface.new_zeros(surface.shape[0], 1, 3)
+            mask = torch.zeros(surface.shape[0], 1, dtype=torch.bool, device=surface.device)
         scales = self.surface_scales(surface, mask)
         cloud, cloud_mask = hash_subsample(surface, mask, 1, capacity=cfg.global_points,
                                            seed=cfg.num_scales)

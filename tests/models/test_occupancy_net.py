@@ -84,6 +84,9 @@ def test_output_range_and_order_invariance_and_padding_invariance():
         # An empty cloud still gives finite outputs in range.
         empty = net(query, surface, torch.tensor([0, 0]), history)
         assert torch.isfinite(empty).all()
+        # ... and so does a cloud with no points at all, identically.
+        none = net(query, surface[:, :0], torch.tensor([0, 0]), history)
+        torch.testing.assert_close(none, empty)
 
 
 def test_bad_history_shape_is_refused():
