@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+from zarr.storage import LocalStore
 
 from memory_store import layout
 from memory_store.errors import MemoryStoreError
@@ -22,11 +24,13 @@ from memory_store.store import ExplorerStats, MemoryStore, StoreURL
 
 @dataclass(frozen=True)
 class CheckReport:
-    """problems: one line per inconsistency (empty when the store is sound); stats per explorer."""
+    """problems: one line per inconsistency (empty when the store is sound); stats per explorer;
+    notes: harmless findings (e.g. temporary files left by a writer killed while writing a chunk)."""
 
     url: str
     problems: tuple[str, ...]
     stats: tuple[ExplorerStats, ...]
+    notes: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -74,7 +78,18 @@ def check(url: StoreURL) -> CheckReport:
     except MemoryStoreError as err:
         problems.append(str(err))
         stats = ()
-    return CheckReport(str(url), tuple(problems), stats)
+    return CheckReport(str(url), tuple(problems), stats, _leftovers(store))
+
+
+def _leftovers(store: MemoryStore) -> tuple[str, ...]:
+    """Temporary files of interrupted atomic writes (LocalStore writes *.partial, then renames)."""
+    if not isinstance(store.root.store, LocalStore):
+        return ()
+    partial = sorted(Path(store.root.store.root).rglob("*.partial"))
+    if not partial:
+        return ()
+    return (f"{len(partial)} temporary '*.partial' file(s) of interrupted chunk writes "
+            f"({sum(p.stat().st_size for p in partial)} bytes), e.g. {partial[0]}; safe to delete when no writer runs",)
 
 
 def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committed: int, here: str) -> list[str]:
@@ -132,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     for s in report.stats:
         print(f"explorer {s.explorer_id:3d}: {s.trajectories} trajectories ({s.complete_trajectories} complete), "
               f"{s.committed_steps} committed steps, {s.stored_bytes / 1e6:.1f} MB")
+    for line in report.notes:
+        print(f"note: {line}")
     for line in report.problems:
         print(f"PROBLEM: {line}")
     print("OK" if report.ok else f"{len(report.problems)} problem(s)")

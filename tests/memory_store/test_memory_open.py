@@ -82,6 +82,9 @@ def test_check_passes_a_sound_store_and_cli_says_ok(path, capsys):
     assert stats.stored_bytes == sum(f.stat().st_size for f in (path / "explorer_000").rglob("*") if f.is_file())
     assert check_main([str(path)]) == 0
     assert "OK" in capsys.readouterr().out
+    (path / "explorer_000" / "slot_00" / "rgb" / "c" / "zarr.1234.partial").write_bytes(b"xx")
+    report = check(path)
+    assert report.ok and len(report.notes) == 1 and "1 temporary '*.partial' file(s)" in report.notes[0]
 
 
 def _chunk(path, array, *index):
@@ -126,9 +129,10 @@ def test_writer_remakes_damaged_slot_arrays_when_it_reuses_the_slot(path):
                           tiny.step_record(0, trajectory, 4).row["history"])
 
 
-@pytest.mark.parametrize("kind", ["file", "memory"])
+@pytest.mark.parametrize("kind", ["file", "zarr-memory", "fsspec-memory"])
 def test_other_store_urls(tmp_path, kind):
-    url = f"file://{tmp_path / 'm.zarr'}" if kind == "file" else ZarrMemoryStore()
+    url = {"file": f"file://{tmp_path / 'm.zarr'}", "zarr-memory": ZarrMemoryStore(),
+           "fsspec-memory": f"memory://{tmp_path.name}/m.zarr"}[kind]
     store = MemoryStore.create(url, tiny.SCHEMA, tiny.SETTINGS)
     trajectory = tiny.write_trajectory(MemoryWriter(store, 4))
     again = MemoryStore.open(url, tiny.SCHEMA, tiny.SETTINGS)
@@ -136,3 +140,24 @@ def test_other_store_urls(tmp_path, kind):
     got = sampler.read("w", 4, trajectory, 5).arrays["rgb"][0]
     assert np.array_equal(got, np.stack([tiny.frame_arrays(4, trajectory, f)["rgb"] for f in (4, 5, 6)]))
     assert check(url).ok
+
+
+def test_open_or_create(tmp_path):
+    url = tmp_path / "m.zarr"
+    created = MemoryStore.open_or_create(url, tiny.SCHEMA, tiny.SETTINGS)
+    tiny.write_trajectory(MemoryWriter(created, 0))
+    again = MemoryStore.open_or_create(url, tiny.SCHEMA, tiny.SETTINGS)
+    assert again.stats()[0].trajectories == 1
+    with pytest.raises(StoreMismatchError):
+        MemoryStore.open_or_create(url, tiny.SCHEMA, dataclasses.replace(tiny.SETTINGS, frames_per_step=3))
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("not a store")
+    with pytest.raises(NotAStoreError):
+        MemoryStore.open_or_create(tmp_path / "other", tiny.SCHEMA, tiny.SETTINGS)
+
+
+def test_sampler_skips_an_explorer_whose_writer_is_still_creating_its_group(path):
+    (path / "explorer_005").mkdir()
+    zarr.open_group(str(path / "explorer_005"), mode="w")  # group there, commit table not yet
+    sampler = MemorySampler(MemoryStore.open(path), {"s": SamplingKind("step", ("occ_index",))}, prefetch_depth=0)
+    assert set(sampler.sample("s", 8).ids.explorer_id.tolist()) == {0}
