@@ -190,3 +190,20 @@ def test_flat_plane_scene_gets_a_padded_box_and_room_above():
         frame = scene.render_pose(int(pose))
         points = back_project(frame.depth, frame.world_T_cam, scene.K, frame.mask)
         np.testing.assert_allclose(points[:, 2], 0.0, atol=1e-4)
+
+
+def test_far_from_the_origin_renders_like_at_the_origin(castle):
+    # Geo-referenced files (UTM-like coordinates) must keep float32 ray casting precise.
+    offset = np.array([5.0e5, 4.0e6, 120.0])
+    transform = np.eye(4)
+    transform[:3, 3] = offset
+    moved = generate("castle", 3)
+    moved = SceneMesh(tuple(p.transformed(transform) for p in moved.parts), "moved", "z")
+    far = build_scene(moved, castle.config, CAMERA)
+    np.testing.assert_array_equal(far.pose_grid.valid, castle.pose_grid.valid)
+    pose = int(castle.start_poses[0])
+    near_frame, far_frame = castle.render_pose(pose), far.render_pose(pose)
+    np.testing.assert_allclose(far.pose_grid.position(pose), castle.pose_grid.position(pose) + offset)
+    agree = near_frame.mask & far_frame.mask
+    assert agree.sum() > 0.98 * near_frame.mask.sum()
+    np.testing.assert_allclose(far_frame.depth[agree], near_frame.depth[agree], rtol=1e-4)
