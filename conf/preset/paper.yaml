@@ -12,7 +12,7 @@ evaluation:
   depth_tolerance: 0.005
   cover_distance: 0.005
   voxel_cells: 64
-  ray_stride: 4
+  ray_stride: 8
   progress: true
 
 # scenes room: every render's image size and field of view (short side), and the
