@@ -67,29 +67,61 @@ def _tower(b: _Builder, centre, radius, height, wall: str, roof: str, rng):
         b.add(wall, block((1.2 * radius, 1.2 * radius, 0.05 * radius), top))
 
 
+def _windows(b: _Builder, centre, size, yaw_deg: float, rng, rows: int = 1):
+    """Shuttered windows (thin timber blocks) on the two long facades of a block."""
+    width, depth, height = size
+    yaw = np.deg2rad(yaw_deg)
+    along = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    across = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+    count = max(1, int(width // 2.5))
+    for side in (-1, 1):
+        for row in range(rows):
+            z = height * (row + 0.55) / (rows + 0.3)
+            for k in range(count):
+                if rng.random() < 0.2:
+                    continue
+                x = (k + 0.5) * width / count - width / 2
+                place = np.array(centre, dtype=np.float64) + x * along + side * (depth / 2 + 0.03) * across
+                b.add("timber", block((0.8, 0.14, 1.1), place + [0, 0, z - 0.55], yaw_deg))
+
+
 def castle(rng: np.random.Generator) -> _Builder:
     b = _Builder(rng, unit=1.0)
     wall, roof, keep_mat = rng.choice(["granite", "limestone", "brick"]), rng.choice(["slate", "terracotta"]), "brick"
     half_x, half_y = rng.uniform(12, 20), rng.uniform(10, 18)
     height, thickness = rng.uniform(5, 8), rng.uniform(1.2, 2.0)
     merlon = 0.8
-    gate_side = int(rng.integers(4))
-    sides = [((0, -half_y, 0), 2 * half_x, 0.0), ((half_x, 0, 0), 2 * half_y, 90.0),
-             ((0, half_y, 0), 2 * half_x, 180.0), ((-half_x, 0, 0), 2 * half_y, 270.0)]
-    for index, (centre, length, yaw) in enumerate(sides):
+    # A curtain wall on a 4- to 6-sided ring (corners counter-clockwise).
+    n_sides = int(rng.integers(4, 7))
+    angles = 2 * np.pi * (np.arange(n_sides) + 0.5) / n_sides + rng.uniform(-0.15, 0.15, n_sides)
+    corners = np.stack([half_x * np.cos(angles), half_y * np.sin(angles), np.zeros(n_sides)], axis=1) * np.sqrt(2)
+    gate_side = int(rng.integers(n_sides))
+    for index in range(n_sides):
+        a, c = corners[index], corners[(index + 1) % n_sides]
+        centre, length = 0.5 * (a + c), float(np.linalg.norm(c - a))
+        yaw = float(np.degrees(np.arctan2(c[1] - a[1], c[0] - a[0])))
         if index == gate_side:
             b.add(wall, arch_wall(length, height, thickness, 3.5, 4.5, centre, yaw))
             outward = np.array([np.sin(np.deg2rad(yaw)), -np.cos(np.deg2rad(yaw)), 0.0])
             # A flight climbing towards the gate (stairs climb at yaw + 90 degrees).
-            foot = np.array(centre) + outward * (thickness / 2 + 4 * 0.75)
+            foot = centre + outward * (thickness / 2 + 4 * 0.75)
             b.add("granite", stairs(4.0, 4, 0.75, 0.25, foot, yaw))
         else:
             b.add(wall, block((length, thickness, height), centre, yaw))
-        b.add(wall, crenellations(length, thickness, merlon, np.array(centre) + [0, 0, height], yaw))
-    for sx in (-1, 1):
-        for sy in (-1, 1):
-            _tower(b, (sx * half_x, sy * half_y, 0), rng.uniform(2.2, 3.2), height * rng.uniform(1.4, 1.9),
-                   wall, roof, rng)
+        b.add(wall, crenellations(length, thickness, merlon, centre + [0, 0, height], yaw))
+    for corner in corners:
+        _tower(b, corner, rng.uniform(2.2, 3.2), height * rng.uniform(1.4, 1.9), wall, roof, rng)
+    # Halls against the inside of the wall, on distinct sides (two on one side
+    # would coincide, and coincident faces break a part's watertightness).
+    for side in rng.choice(n_sides, size=int(rng.integers(1, 4)), replace=False):
+        a, c = corners[side], corners[(side + 1) % n_sides]
+        yaw = float(np.degrees(np.arctan2(c[1] - a[1], c[0] - a[0])))
+        inward = -np.array([np.sin(np.deg2rad(yaw)), -np.cos(np.deg2rad(yaw)), 0.0])
+        hall = (min(10.0, 0.5 * float(np.linalg.norm(c - a))), 4.0, height * 0.7)
+        place = 0.5 * (a + c) + inward * (thickness / 2 + 2.2)
+        b.add("ochre", block(hall, place, yaw))
+        b.add(roof, gable(hall[1] + 0.4, hall[0] + 0.4, 1.6, place + [0, 0, hall[2]], yaw + 90.0))
+        _windows(b, place, hall, yaw, rng)
     keep_size = rng.uniform(6, 9)
     keep_height = height * rng.uniform(1.8, 2.6)
     offset = rng.uniform(-0.3, 0.3, 2) * [half_x, half_y]
@@ -155,6 +187,7 @@ def village(rng: np.random.Generator) -> _Builder:
         w, d, h = rng.uniform(5, 8), rng.uniform(5, 8), rng.uniform(3.5, 7)
         yaw = float(rng.choice([0.0, 90.0]) + rng.uniform(-10, 10))
         b.add(str(rng.choice(walls)), block((w, d, h), (*spot, 0), yaw))
+        _windows(b, (*spot, 0), (w, d, h), yaw, rng, rows=1 if h < 5 else 2)
         b.add(str(rng.choice(["terracotta", "slate"])), gable(w + 0.6, d + 0.6, rng.uniform(1.5, 3.0), (*spot, h), yaw))
     # An arcade across the square.
     arcade_len = rng.uniform(14, 20)

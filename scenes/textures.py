@@ -118,6 +118,18 @@ def plaster(rng: np.random.Generator, colour, size: int = TEXTURE_SIZE) -> np.nd
     return _colourise(_vary(rng, colour), 0.65 + 0.55 * noise + 0.12 * (speckle - 0.5))
 
 
+def timber(rng: np.random.Generator, colour, size: int = TEXTURE_SIZE, planks: int = 6) -> np.ndarray:
+    """Vertical planks with wood grain and dark gaps."""
+    x = np.arange(size)[None, :] * planks / size
+    plank = np.floor(x).astype(np.int64)
+    gap = (x - plank) < 0.06
+    grain = tileable_noise(rng, size, (2, 4, 32, 64, 128), persistence=0.8)
+    streaks = np.sin(np.arange(size)[None, :] * 2 * np.pi * 17 / size + 8 * grain) * 0.5 + 0.5
+    tint = rng.uniform(0.8, 1.15, planks)[plank % planks]
+    shade = tint * (0.7 + 0.25 * streaks + 0.2 * grain) * np.where(gap, 0.45, 1.0)
+    return _colourise(_vary(rng, colour), np.broadcast_to(shade, (size, size)))
+
+
 def ground(rng: np.random.Generator, size: int = 2 * TEXTURE_SIZE) -> np.ndarray:
     """Grass and dirt patches with speckle, for the ground plane (larger, so
     its repeats are few and far apart)."""
@@ -143,6 +155,7 @@ PALETTE = {
     "slate": (88, 96, 108),
     "ochre": (204, 150, 72),
     "teal": (70, 130, 128),
+    "timber": (110, 74, 46),
 }
 
 
@@ -158,4 +171,6 @@ def material_texture(kind: str, rng: np.random.Generator) -> np.ndarray:
         return roof_tiles(rng, PALETTE[kind], rows=int(rng.integers(8, 14)))
     if kind in ("ochre", "teal"):
         return plaster(rng, PALETTE[kind])
+    if kind == "timber":
+        return timber(rng, PALETTE[kind])
     raise KeyError(f"unknown material {kind!r}")
