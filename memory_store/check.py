@@ -69,6 +69,8 @@ def check(url: StoreURL) -> CheckReport:
                 problems.append(f"{here}: complete flag {complete}")
             if gen < 1:
                 problems.append(f"{here}: generation {gen} for a used slot")
+            if committed == 0:
+                continue  # opened, nothing visible yet (its arrays may be half made if the writer died)
             problems.extend(_check_slot(store, explorer, slot, traj, committed, here))
         trajectories = sorted(int(t) for t in table[:, layout.TRAJECTORY] if t >= 0)
         if trajectories and len(set(trajectories)) != len(trajectories):
