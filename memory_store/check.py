@@ -72,9 +72,16 @@ def check(url: StoreURL) -> CheckReport:
             if committed == 0:
                 continue  # opened, nothing visible yet (its arrays may be half made if the writer died)
             problems.extend(_check_slot(store, explorer, slot, traj, committed, here))
-        trajectories = sorted(int(t) for t in table[:, layout.TRAJECTORY] if t >= 0)
+        totals, slots = table[-1], table[:-1]
+        trajectories = sorted(int(t) for t in slots[:, layout.TRAJECTORY] if t >= 0)
         if trajectories and len(set(trajectories)) != len(trajectories):
             problems.append(f"{where}: trajectory ids repeat across slots {trajectories}")
+        begun = int(totals[layout.TOTAL_TRAJECTORIES])
+        if begun != (trajectories[-1] + 1 if trajectories else 0):
+            problems.append(f"{where}: totals say {begun} trajectories begun, the newest slot holds {trajectories[-1:]}")
+        kept = int(slots[slots[:, layout.TRAJECTORY] >= 0, layout.COMMITTED].sum())
+        if int(totals[layout.TOTAL_STEPS]) < kept:
+            problems.append(f"{where}: totals say {int(totals[layout.TOTAL_STEPS])} steps committed, the slots hold {kept}")
     try:
         stats = tuple(store.stats().values())
     except MemoryStoreError as err:

@@ -2,7 +2,8 @@
 
 <root>/                       attrs["macarons_memory"]: layout version, schema, settings
   explorer_000/
-    _commit   (K, 5) int64    one row per slot: the commit markers, written last
+    _commit   (K+1, 5) int64  one row per slot: the commit markers, written last;
+                              row K: totals over the explorer's life (see TOTAL_*)
     slot_00/ .. slot_{K-1}/   attrs: trajectory meta (scene, seed, ...)
       _steps  (S, 4 + G) int64  per step: explorer_id, trajectory, step,
                                 weights_version, end offset of each append group
@@ -35,6 +36,10 @@ COMMITTED = 2  # steps whose data is complete and visible
 COMPLETE = 3  # 1 once end_trajectory() was called
 BEGIN_WEIGHTS = 4  # weights version when the trajectory began (frame 0)
 COMMIT_COLUMNS = 5
+# Columns of the totals row (row K), counted over every trajectory ever written, dropped
+# ones included, so a learner can rate-limit against inserts.
+TOTAL_STEPS = 0  # steps committed
+TOTAL_TRAJECTORIES = 1  # trajectories begun
 
 # Columns of a slot's step table; append-group end offsets follow.
 STEP_EXPLORER, STEP_TRAJECTORY, STEP_INDEX, STEP_WEIGHTS = 0, 1, 2, 3
@@ -68,8 +73,8 @@ def slot_name(slot: int) -> str:
 
 
 def empty_commit_table(slots: int) -> np.ndarray:
-    table = np.zeros((slots, COMMIT_COLUMNS), dtype=np.int64)
-    table[:, TRAJECTORY] = -1
+    table = np.zeros((slots + 1, COMMIT_COLUMNS), dtype=np.int64)
+    table[:slots, TRAJECTORY] = -1
     return table
 
 

@@ -119,12 +119,18 @@ class MemorySampler:
             table = self._read_commit_table(explorer)
             if table is None:
                 continue
-            for slot in range(table.shape[0]):
+            for slot in range(table.shape[0] - 1):
                 row = table[slot]
                 if row[layout.TRAJECTORY] >= 0 and row[layout.COMMITTED] > 0:
                     views.append(SlotView(explorer, slot, int(row[layout.GENERATION]), int(row[layout.TRAJECTORY]),
                                           int(row[layout.COMMITTED]), int(row[layout.BEGIN_WEIGHTS])))
         return views
+
+    def inserted_steps(self) -> int:
+        """Steps committed so far by all explorers together, dropped trajectories included:
+        the insert count a learner rate-limits against."""
+        tables = [self._read_commit_table(e) for e in self._explorer_ids()]
+        return int(sum(t[-1, layout.TOTAL_STEPS] for t in tables if t is not None))
 
     def read(self, kind_name: str, explorer_id: int, trajectory: int, index: int) -> Batch:
         """One item, named: step `index` (mode step) or target frame `index` (mode window) of a

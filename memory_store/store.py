@@ -154,10 +154,11 @@ class MemoryStore:
             raise DamagedStoreError(f"memory store at {_describe(self.url)}: array {path} cannot be opened ({err!r})") from err
 
     def read_commit_table(self, explorer_id: int) -> np.ndarray:
-        """(K, 5) int64 commit markers of one explorer (see layout); never-used slots have trajectory -1."""
+        """(K + 1, 5) int64: the commit markers of one explorer's K slots (never-used slots have
+        trajectory -1), then its totals row (see layout)."""
         path = f"{layout.explorer_name(explorer_id)}/{layout.COMMIT}"
         table = self.open_array(path)[...]
-        if table.shape != (self.settings.slots_per_explorer, layout.COMMIT_COLUMNS):
+        if table.shape != (self.settings.slots_per_explorer + 1, layout.COMMIT_COLUMNS):
             raise DamagedStoreError(f"memory store at {_describe(self.url)}: {path} has shape {table.shape}")
         return table
 
@@ -166,6 +167,7 @@ class MemoryStore:
         out = {}
         for explorer in self.explorer_ids():
             table = self.read_commit_table(explorer)
+            totals, table = table[-1], table[:-1]
             used = table[:, layout.TRAJECTORY] >= 0
             out[explorer] = ExplorerStats(
                 explorer_id=explorer,
@@ -173,6 +175,7 @@ class MemoryStore:
                 complete_trajectories=int((used & (table[:, layout.COMPLETE] == 1)).sum()),
                 committed_steps=int(table[used, layout.COMMITTED].sum()),
                 newest_trajectory=int(table[:, layout.TRAJECTORY].max()),
+                inserted_steps=int(totals[layout.TOTAL_STEPS]),
                 stored_bytes=self.stored_bytes(layout.explorer_name(explorer)),
             )
         return out
@@ -190,13 +193,17 @@ class MemoryStore:
 
 @dataclass(frozen=True)
 class ExplorerStats:
-    """What one explorer holds in the store (retention: at most K trajectories)."""
+    """What one explorer holds in the store (retention: at most K trajectories).
+
+    committed_steps: over the trajectories kept; inserted_steps: ever committed, dropped included.
+    """
 
     explorer_id: int
     trajectories: int
     complete_trajectories: int
     committed_steps: int
     newest_trajectory: int
+    inserted_steps: int
     stored_bytes: int
 
     def as_dict(self) -> dict[str, Any]:

@@ -94,7 +94,7 @@ class MemoryWriter:
 
     @property
     def next_trajectory(self) -> int:
-        return int(self._table[:, layout.TRAJECTORY].max()) + 1
+        return int(self._table[:-1, layout.TRAJECTORY].max()) + 1
 
     # ---- the three calls ------------------------------------------------------------------
     def begin_trajectory(
@@ -133,6 +133,7 @@ class MemoryWriter:
         row[layout.COMMITTED] = 0
         row[layout.COMPLETE] = 0
         row[layout.BEGIN_WEIGHTS] = int(meta.weights_version)
+        self._table[-1, layout.TOTAL_TRAJECTORIES] += 1
         self._write_table()
         self._slot, self._trajectory = slot, trajectory
         self._ends[:] = 0
@@ -199,6 +200,7 @@ class MemoryWriter:
         self._ends = ends
         # The commit marker goes last: a reader that sees committed = step + 1 finds all of the above.
         self._table[self._slot, layout.COMMITTED] = step + 1
+        self._table[-1, layout.TOTAL_STEPS] += 1
         self._write_table()
 
     def end_trajectory(self) -> None:
@@ -216,7 +218,7 @@ class MemoryWriter:
         if self._group_name not in set(root.group_keys()):
             group = root.create_group(self._group_name, attributes={"explorer_id": self.explorer_id})
             group.create_array(
-                layout.COMMIT, data=layout.empty_commit_table(K), chunks=(K, layout.COMMIT_COLUMNS), compressors=None,
+                layout.COMMIT, data=layout.empty_commit_table(K), chunks=(K + 1, layout.COMMIT_COLUMNS), compressors=None,
             )
             return group
         try:
@@ -234,10 +236,10 @@ class MemoryWriter:
             table = np.array(self._commit_array[...], dtype=np.int64)
         except Exception as err:
             raise DamagedStoreError(f"memory store at {self.store.url}: {self._group_name}/{layout.COMMIT} cannot be read ({err!r})") from err
-        if table.shape != (self.settings.slots_per_explorer, layout.COMMIT_COLUMNS):
+        if table.shape != (self.settings.slots_per_explorer + 1, layout.COMMIT_COLUMNS):
             raise DamagedStoreError(
                 f"memory store at {self.store.url}: {self._group_name}/{layout.COMMIT} has shape {table.shape}, "
-                f"expected {(self.settings.slots_per_explorer, layout.COMMIT_COLUMNS)}"
+                f"expected {(self.settings.slots_per_explorer + 1, layout.COMMIT_COLUMNS)}"
             )
         return table
 

@@ -101,11 +101,14 @@ def test_check_reports_a_truncated_chunk(path, capsys):
 
 def test_check_reports_impossible_markers_and_missing_arrays(path):
     table_file = path / "explorer_000" / "_commit" / "c" / "0" / "0"
-    table = np.frombuffer(table_file.read_bytes(), dtype="<i8").reshape(3, 5).copy()
+    table = np.frombuffer(table_file.read_bytes(), dtype="<i8").reshape(4, 5).copy()
     table[1, 2] = 99  # more committed steps than a trajectory has
     table_file.write_bytes(table.tobytes())
     (path / "explorer_000" / "slot_00" / "history" / "zarr.json").unlink()
+    table[3, 0] = 4  # totals: fewer steps committed than the slots hold
+    table_file.write_bytes(table.tobytes())
     problems = check(path).problems
+    assert any("totals say 4 steps committed, the slots hold" in p for p in problems)
     assert any("slot_01: committed_steps 99 outside 0..5" in p for p in problems)
     assert any("slot_00: array history missing or unreadable" in p for p in problems)
 

@@ -76,6 +76,7 @@ def test_four_writer_processes_and_a_sampling_reader(tmp_path):
     K, S = tiny.SETTINGS.slots_per_explorer, tiny.SETTINGS.steps_per_trajectory
     for stats in report.stats:
         assert (stats.trajectories, stats.complete_trajectories, stats.committed_steps) == (K, K, K * S)
+        assert stats.inserted_steps == TRAJECTORIES * S  # dropped trajectories counted too
         assert stats.newest_trajectory == TRAJECTORIES - 1
     final = MemorySampler(store, KINDS, prefetch_depth=0)
     for explorer in range(4):  # nothing lost: every kept step of every explorer reads back exactly
@@ -111,7 +112,7 @@ def _free_running_writer(url):
 
 
 def _assert_committed_intact(store, explorer):
-    table = store.read_commit_table(explorer)
+    table = store.read_commit_table(explorer)[:-1]  # the slots' rows, not the totals
     sampler = MemorySampler(store, KINDS, prefetch_depth=0)
     for row in table:
         trajectory, committed = int(row[1]), int(row[2])
@@ -163,7 +164,7 @@ def test_writer_killed_at_a_random_moment(tmp_path):
     store = MemoryStore.open(url)
     deadline = time.monotonic() + 60
     commit_table = tmp_path / "memory.zarr" / "explorer_001" / "_commit" / "zarr.json"
-    while not commit_table.exists() or store.read_commit_table(1)[:, 2].sum() < 7:
+    while not commit_table.exists() or store.read_commit_table(1)[-1, 0] < 7:
         assert child.is_alive() and time.monotonic() < deadline
         time.sleep(0.02)
     time.sleep(float(np.random.default_rng().uniform(0.0, 0.3)))

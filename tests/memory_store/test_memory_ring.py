@@ -24,9 +24,12 @@ def test_ring_drops_the_oldest_and_keeps_k(store):
     assert (stats.trajectories, stats.complete_trajectories) == (K, K)
     assert stats.committed_steps == K * tiny.SETTINGS.steps_per_trajectory
     table = store.read_commit_table(0)
-    assert sorted(table[:, 1].tolist()) == written[-K:]
+    assert sorted(table[:K, 1].tolist()) == written[-K:]
+    assert table[K, :2].tolist() == [(K + 2) * tiny.SETTINGS.steps_per_trajectory, K + 2]  # totals row
+    assert stats.inserted_steps == (K + 2) * tiny.SETTINGS.steps_per_trajectory
     assert table[0, 0] == 2 and table[1, 0] == 2 and table[2, 0] == 1  # generations
     sampler = MemorySampler(store, STEP, prefetch_depth=0)
+    assert sampler.inserted_steps() == (K + 2) * tiny.SETTINGS.steps_per_trajectory
     seen = set()
     for _ in range(20):
         seen |= set(sampler.sample("step", 6).ids.trajectory.tolist())
@@ -95,6 +98,7 @@ def test_reopen_continues_the_ring_and_keeps_cut_trajectories(store, tmp_path):
     assert resumed == cut + 1 and writer.slot is None
     table = reopened.read_commit_table(2)
     assert table[cut % K, 2:4].tolist() == [3, 0] and table[resumed % K, 2:4].tolist() == [5, 1]
+    assert table[K, :2].tolist() == [5 + 3 + 5, 3]  # totals carried over the reopen
     sampler = MemorySampler(reopened, STEP, prefetch_depth=0)
     for step in range(3):
         got = sampler.read("step", 2, cut, step)
