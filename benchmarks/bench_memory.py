@@ -40,18 +40,23 @@ def macarons_schema(height, width, proxies, occ_rows, cov_cameras, cov_tokens, s
                     codecs="compact"):
     """A representative MACARONS schema (the explorer defines the real one).
 
-    codecs "compact": blosc-zstd level 5 (fewest bytes); "fast": blosc-lz4 (fastest writes)."""
-    cname, level = ("blosc-zstd", 5) if codecs == "compact" else ("blosc-lz4", 5)
+    codecs "compact": fewest bytes (zstd 19 on frames, bit-pattern delta on depth);
+    "balanced": blosc-zstd level 5 everywhere; "fast": blosc-lz4 (fastest writes)."""
+    cname, level = ("blosc-lz4", 5) if codecs == "fast" else ("blosc-zstd", 5)
+    floats = Codec(compressor=cname, level=level, shuffle="shuffle")
+    bits = Codec(compressor=cname, level=level, shuffle="bitshuffle")
+    image = Codec(compressor=cname, level=level, shuffle="noshuffle")
+    depth = bits
+    if codecs == "compact":
+        image = Codec(compressor="zstd", level=19)
+        depth = Codec(compressor="blosc-zstd", level=5, shuffle="bitshuffle", predictor="bitdelta")
     # Several steps per chunk: a reader of the cloud "as of step t" decodes few chunks, and
     # a step rewrites at most two (the writer appends, whole chunks land atomically).
     chunk_rows = 1 << int(np.ceil(np.log2(8 * step_rows)))
-    image = Codec(compressor=cname, level=level, shuffle="noshuffle")
-    floats = Codec(compressor=cname, level=level, shuffle="shuffle")
-    bits = Codec(compressor=cname, level=level, shuffle="bitshuffle")
     return Schema(version=1, arrays=(
         ArraySpec("proxy_points", "slot", (proxies, 3), "float32", floats),
         ArraySpec("rgb", "frame", (height, width, 3), "uint8", image),
-        ArraySpec("depth", "frame", (height, width), "float16", bits),
+        ArraySpec("depth", "frame", (height, width), "float16", depth),
         ArraySpec("world_T_cam", "frame", (4, 4), "float32", floats),
         ArraySpec("occ_index", "step", (occ_rows,), "int32", floats),
         ArraySpec("occ_target", "step", (occ_rows,), "float16", bits),
@@ -179,8 +184,9 @@ def bench_write(args, workdir: Path):
           f"(all arrays ready in {time.perf_counter() - start:.1f} s)")
     raw = content.proxies.nbytes + sum(v.nbytes for v in content.frame(0).values()) + sum(
         v.nbytes for r in records for g in (r.frames, r.row, r.append) for v in g.values())
-    fast = macarons_schema(H, W, 100_000, 4096, 5, 2048, (1 + S * n) * per_frame, n * per_frame, codecs="fast")
-    writers = ("zarr compact", "zarr fast", "numpy")
+    schemas = {f"zarr {c}": macarons_schema(H, W, 100_000, 4096, 5, 2048, (1 + S * n) * per_frame, n * per_frame, c)
+               for c in ("compact", "balanced", "fast")}
+    writers = (*schemas, "numpy")
     rows = []
     for repeat in range(args.repeats):  # interleave the writers so load drifts hit all of them
         for which in writers:
@@ -189,7 +195,7 @@ def bench_write(args, workdir: Path):
             if which == "numpy":
                 numpy_save(target, content, records)
             else:
-                store = MemoryStore.create(target / "memory.zarr", schema if which == "zarr compact" else fast, settings)
+                store = MemoryStore.create(target / "memory.zarr", schemas[which], settings)
                 write_trajectory(store, content, 0, records)
             written = time.perf_counter() - t0
             os.sync()  # durable on disk: what the disk itself can take, not the page cache
@@ -199,7 +205,7 @@ def bench_write(args, workdir: Path):
     print(f"\nwrite one trajectory ({S} steps, {1 + S * n} frames, {raw / 1e6:.1f} MB of arrays), best of {args.repeats}:")
     for which in writers:
         stored = tree_bytes(workdir / f"{which.replace(' ', '_')}_0")[0]
-        print(f"  {which:12s} written {best[which]:6.2f} s {raw / 1e6 / best[which]:7.1f} MB/s ratio {best['numpy'] / best[which]:.2f}"
+        print(f"  {which:13s} written {best[which]:6.2f} s {raw / 1e6 / best[which]:7.1f} MB/s ratio {best['numpy'] / best[which]:.2f}"
               f" | +os.sync {durable[which]:6.2f} s {raw / 1e6 / durable[which]:7.1f} MB/s ratio "
               f"{durable['numpy'] / durable[which]:.2f} | stored {stored / 1e6:6.1f} MB")
     print("  (MB/s of the uncompressed arrays; ratio = numpy time / this time; target ratio >= 0.5)")

@@ -23,6 +23,7 @@ import numpy as np
 from zarr.codecs import BloscCodec, TransposeCodec, ZstdCodec
 from zarr.codecs import Delta as DeltaCodec
 
+from memory_store.codecs import BitDeltaCodec
 from memory_store.schema import ArraySpec, StoreSettings
 
 STAMP_KEY = "macarons_memory"
@@ -110,6 +111,8 @@ def zarr_codecs(spec: ArraySpec) -> tuple[list, list]:
     if codec.predictor == "delta":
         with quiet_numcodecs():
             filters.append(DeltaCodec(dtype=spec.np_dtype.str))
+    elif codec.predictor == "bitdelta":
+        filters.append(BitDeltaCodec())
     if codec.compressor == "none":
         compressors: list = []
     elif codec.compressor == "zstd":

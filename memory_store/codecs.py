@@ -1,0 +1,84 @@
+"""A lossless predictor for smooth float images (predicted depth), as a zarr 3 codec.
+
+Positive IEEE floats order like their bit patterns read as unsigned integers, so
+neighbouring pixels of a smooth depth map have close bit patterns. Their difference
+along image rows, zigzag-coded (small negatives become small positives), leaves
+mostly-zero high bytes that shuffle + zstd compress far better than the floats
+themselves (about 27 % fewer bytes on float16 predicted depth, see
+benchmarks/bench_memory.py). Integer arithmetic wraps, so decoding is exact for every
+bit pattern (NaN and infinities included).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from zarr.abc.codec import ArrayArrayCodec
+from zarr.core.array_spec import ArraySpec
+from zarr.core.buffer import NDBuffer
+from zarr.core.common import parse_named_configuration
+from zarr.registry import register_codec
+
+BITDELTA = "macarons.bitdelta"
+
+
+def _unsigned(dtype: np.dtype) -> np.dtype:
+    return np.dtype(f"<u{dtype.itemsize}").newbyteorder(dtype.byteorder if dtype.byteorder in "<>" else "=")
+
+
+def bitdelta_encode(values: np.ndarray) -> np.ndarray:
+    """Zigzag-coded differences of bit patterns along the last axis, in values' dtype."""
+    bits = np.ascontiguousarray(values).view(_unsigned(values.dtype))
+    diff = bits.copy()
+    diff[..., 1:] = bits[..., 1:] - bits[..., :-1]
+    signed = diff.view(np.dtype(f"i{values.dtype.itemsize}"))
+    zigzag = (signed << 1) ^ (signed >> (8 * values.dtype.itemsize - 1))
+    return zigzag.view(values.dtype)
+
+
+def bitdelta_decode(encoded: np.ndarray) -> np.ndarray:
+    """Inverse of bitdelta_encode."""
+    unsigned = _unsigned(encoded.dtype)
+    zigzag = np.ascontiguousarray(encoded).view(unsigned)
+    diff = (zigzag >> 1) ^ (unsigned.type(0) - (zigzag & 1))
+    return np.cumsum(diff, axis=-1, dtype=unsigned).view(encoded.dtype)
+
+
+@dataclass(frozen=True)
+class BitDeltaCodec(ArrayArrayCodec):
+    """zarr array-to-array codec applying bitdelta_encode to every chunk (shape and dtype kept)."""
+
+    is_fixed_size = True
+
+    @classmethod
+    def from_dict(cls, data) -> "BitDeltaCodec":
+        parse_named_configuration(data, BITDELTA, require_configuration=False)
+        return cls()
+
+    def to_dict(self) -> dict:
+        return {"name": BITDELTA}
+
+    def resolve_metadata(self, chunk_spec: ArraySpec) -> ArraySpec:
+        return chunk_spec
+
+    def _encode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
+        encoded = bitdelta_encode(chunk_array.as_numpy_array())
+        return chunk_spec.prototype.nd_buffer.from_numpy_array(encoded)
+
+    def _decode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
+        decoded = bitdelta_decode(chunk_array.as_numpy_array())
+        return chunk_spec.prototype.nd_buffer.from_numpy_array(decoded)
+
+    async def _encode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
+        return self._encode_sync(chunk_array, chunk_spec)
+
+    async def _decode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
+        return self._decode_sync(chunk_array, chunk_spec)
+
+    def compute_encoded_size(self, input_byte_length: int, _chunk_spec: ArraySpec) -> int:
+        return input_byte_length
+
+
+# Readers of a store find the codec by name in its metadata: importing memory_store registers it.
+register_codec(BITDELTA, BitDeltaCodec)

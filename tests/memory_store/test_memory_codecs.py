@@ -1,0 +1,48 @@
+"""The bitdelta predictor is exact for every bit pattern and helps on smooth depth."""
+
+import numpy as np
+import pytest
+from numcodecs import Blosc
+
+from memory_store import ArraySpec, Codec, MemorySampler, MemoryStore, MemoryWriter, SamplingKind, Schema, StoreSettings
+from memory_store.codecs import bitdelta_decode, bitdelta_encode
+from memory_store.records import StepRecord, TrajectoryMeta
+
+
+@pytest.mark.parametrize("dtype", ["float16", "float32", "int16", "uint8", "float64"])
+def test_exact_for_every_bit_pattern(dtype):
+    rng = np.random.default_rng(0)
+    size = np.dtype(dtype).itemsize
+    raw = rng.integers(0, 256, size=(7, 33 * size), dtype=np.uint8).view(dtype)  # NaNs and infs included
+    encoded = bitdelta_encode(raw)
+    assert encoded.dtype == raw.dtype and encoded.shape == raw.shape
+    assert bitdelta_decode(encoded).tobytes() == raw.tobytes()
+
+
+def test_smooth_rows_become_small_numbers():
+    ramp = np.linspace(10.0, 11.0, 64, dtype=np.float16)[None].repeat(3, 0)
+    encoded = bitdelta_encode(ramp).view(np.uint16)
+    steps = np.diff(ramp.view(np.uint16).astype(np.int64), axis=1)
+    assert np.array_equal(encoded[:, 1:], 2 * steps)  # zigzag of a positive difference d is 2d
+    x = np.linspace(0, 6, 256)
+    depth = (20 + 5 * np.sin(x)[None, :] + 3 * np.cos(x)[:, None]).astype(np.float16)
+    codec = Blosc("zstd", 5, Blosc.BITSHUFFLE)
+    assert len(codec.encode(bitdelta_encode(depth))) < 0.8 * len(codec.encode(depth))
+
+
+def test_stored_through_zarr_and_read_back_by_a_fresh_open(tmp_path):
+    schema = Schema(version=1, arrays=(
+        ArraySpec("depth", "frame", (5, 9), "float16", Codec(predictor="bitdelta", shuffle="bitshuffle")),
+    ))
+    settings = StoreSettings(slots_per_explorer=1, steps_per_trajectory=2, frames_per_step=1)
+    store = MemoryStore.create(tmp_path / "m.zarr", schema, settings)
+    writer = MemoryWriter(store, 0)
+    frames = np.random.default_rng(1).normal(size=(3, 5, 9)).astype(np.float16)
+    trajectory = writer.begin_trajectory(TrajectoryMeta(0, "s", 0, 0), {}, {"depth": frames[0]})
+    for step in range(2):
+        writer.write_step(StepRecord(0, trajectory, step, 0, frames={"depth": frames[step + 1:step + 2]}))
+    metadata = (tmp_path / "m.zarr" / "explorer_000" / "slot_00" / "depth" / "zarr.json").read_text()
+    assert "macarons.bitdelta" in metadata
+    sampler = MemorySampler(MemoryStore.open(tmp_path / "m.zarr", schema, settings),
+                            {"w": SamplingKind("window", ("depth",), previous=1, following=1)}, prefetch_depth=0)
+    assert sampler.read("w", 0, trajectory, 1).arrays["depth"][0].tobytes() == frames.tobytes()
