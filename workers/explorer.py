@@ -1,0 +1,216 @@
+"""The explorer: one trajectory loop that decides, flies, and builds self-supervision.
+
+Per NBV step (paper, "Decision Making" and "Data Collection & Memory Building"):
+occupancy of the proxies from S'_t and their histories -> coverage gains of
+the candidate poses (valid neighbours, unvisited first) in one batched call
+-> fly to the argmax capturing n frames (RGB only) -> per frame: depth from
+the last m frames, edge-filtered back-projection, pseudo-GT coverage gain
+against S_t -> S_t grows, proxies are carved and their histories updated ->
+proxies within the margin of the new surface get their pseudo-GT occupancy
+-> a StepRecord, written to the memory when a writer is given.
+
+First step: the depth network needs m earlier frames, so a trajectory begins
+with a short flight of `initial_frames` frames from a valid neighbour of the
+start pose into it; those frames are depth sources for the start frame only
+and are not stored (frame 0 of the memory is the start frame).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from memory_store.records import TrajectoryMeta
+from models.config import ModelsConfig
+from workers.config import ExplorerConfig
+from workers.depth_source import DepthSource, GroundTruthDepth, NetworkDepth
+from workers.margins import carving_margin
+from workers.networks import Networks
+from workers.reconstruction import Reconstruction, choose_best, unvisited_first
+from workers.step_record import StepRecord, Trajectory0
+
+
+@dataclass(frozen=True)
+class ExplorationResult:
+    """pose_indices: (steps + 1,) int64 poses of the trajectory (start first);
+    records: the StepRecords, one per step; reconstruction: the final state;
+    timings: phase -> seconds summed over the trajectory."""
+
+    pose_indices: np.ndarray
+    records: tuple
+    reconstruction: Reconstruction
+    start: Trajectory0
+    timings: dict
+
+
+class Explorer:
+    """Explores scenes, one trajectory at a time, with the given networks.
+
+    depth: "network" (the RGB-only default) or "ground_truth" (tests and the
+    perfect-depth ablation). writer: a memory_store.MemoryWriter or None.
+    """
+
+    def __init__(self, config: ExplorerConfig, models: ModelsConfig, networks: Networks,
+                 explorer_id: int = 0, writer=None, depth: str = "network", weights_version: int = 0):
+        if depth not in ("network", "ground_truth"):
+            raise ValueError(f"depth must be 'network' or 'ground_truth', got {depth!r}")
+        self.config = config
+        self.models = models
+        self.networks = networks
+        self.explorer_id = int(explorer_id)
+        self.writer = writer
+        self.depth_mode = depth
+        self.weights_version = int(weights_version)
+
+    def depth_source(self) -> DepthSource:
+        return GroundTruthDepth() if self.depth_mode == "ground_truth" else NetworkDepth(self.networks.depth)
+
+    def run(self, scene, start_pose: int, seed: int, trajectory: int = 0) -> ExplorationResult:
+        """Fly config.steps NBV steps from start_pose in `scene` (seeded)."""
+        import time
+
+        cfg = self.config
+        timings = {name: 0.0 for name in ("render", "depth", "carving", "occupancy", "coverage",
+                                          "memory")}
+
+        def timed(name, fn, *args, **kwargs):
+            began = time.perf_counter()
+            out = fn(*args, **kwargs)
+            timings[name] += time.perf_counter() - began
+            return out
+
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), self.explorer_id, 1]))
+        recon = Reconstruction(scene.box, scene.K, scene.height, scene.width, cfg, self.models,
+                               self.networks, self.depth_source(), seed=seed)
+        pose = int(start_pose)
+        # Initial flight into the start pose: sources for the start frame's depth.
+        approach = scene.neighbours(pose)
+        origin = int(rng.choice(approach)) if len(approach) else pose
+        flight = scene.fly(origin, pose, cfg.initial_frames + 1)
+        for world_T_cam in flight[:-1]:
+            recon.perceive(timed("render", scene.render, world_T_cam))
+        frame = timed("render", scene.render_pose, pose)
+        first = timed("depth", recon.perceive, frame)
+        timed("carving", recon.integrate, [first])
+        recon.refill(everything=True)
+        start = Trajectory0(
+            proxy_xyz=recon.proxies.points.astype(np.float32),
+            box=np.stack([scene.box.minimum, scene.box.maximum]),
+            scale=np.array([recon.scale]), K=np.asarray(scene.K, dtype=np.float64),
+            rgb=first.rgb, depth=_depth16(first.depth, scene.height, scene.width),
+            world_T_cam=first.world_T_cam.astype(np.float32))
+        if self.writer is not None:
+            trajectory = self.writer.begin_trajectory(
+                TrajectoryMeta(self.explorer_id, scene=scene.name, seed=int(seed),
+                               weights_version=self.weights_version,
+                               attrs={"start_pose": pose, "depth": self.depth_mode}),
+                start.slot_arrays(), start.frame0())
+
+        visited = [pose]
+        records = []
+        written_surface = 0
+        written_filtered = 0
+        current = first.world_T_cam
+        for step in range(cfg.steps):
+            inputs_surface = recon.surface.count
+            inputs_filtered = len(recon.surface.filtered_rows)
+            history_packed = recon.proxies.packed_history()
+            occupancy, features = timed("occupancy", recon.occupancy, current)
+            candidates = np.asarray(scene.neighbours(pose), dtype=np.int64)
+            if len(candidates):
+                pool = unvisited_first(candidates, visited)
+                candidate_poses = np.stack([scene.pose_grid.world_T_cam(int(c)) for c in pool])
+                candidate_poses[:, :3, 3] /= recon.scale
+                gains = timed("coverage", recon.gains, current, candidate_poses, occupancy, features)
+                target = choose_best(pool, gains, rng)
+                flight = scene.fly(pose, target, cfg.frames_per_step)
+            else:
+                target = pose
+                flight = np.repeat(scene.pose_grid.world_T_cam(pose)[None], cfg.frames_per_step, axis=0)
+            frames = [timed("render", scene.render, world_T_cam) for world_T_cam in flight[:-1]]
+            frames.append(timed("render", scene.render_pose, target))
+            perceived = [timed("depth", recon.perceive, f) for f in frames]
+            timed("carving", recon.integrate, perceived)
+            began = time.perf_counter()
+            margin = carving_margin(cfg.margin, step, cfg.steps, recon.box_longest_side)
+            query_index = self._supervised_queries(recon, recon.surface.points[inputs_surface:recon.surface.count],
+                                                   margin, rng)
+            occupied, _ = recon.proxies.pseudo_occupancy(cfg.carving_threshold)
+            recon.refill(everything=(step + 1) % cfg.refill_every == 0)
+            record = self._record(
+                trajectory, step, recon, perceived, current, pose, target, margin, inputs_surface,
+                inputs_filtered, occupancy, history_packed, query_index, occupied,
+                written_surface, written_filtered)
+            written_surface = recon.surface.count
+            written_filtered = len(recon.surface.filtered_rows)
+            if self.writer is not None:
+                self.writer.write_step(record.to_memory())
+            timings["memory"] += time.perf_counter() - began
+            records.append(record)
+            pose = target
+            visited.append(pose)
+            current = perceived[-1].world_T_cam
+        if self.writer is not None:
+            self.writer.end_trajectory()
+        return ExplorationResult(pose_indices=np.asarray(visited, dtype=np.int64), records=tuple(records),
+                                 reconstruction=recon, start=start, timings=timings)
+
+    def _supervised_queries(self, recon: Reconstruction, new_surface: np.ndarray, margin: float,
+                            rng: np.random.Generator) -> np.ndarray:
+        """Known proxies within `margin` of the step's new surface points, at most Q (seeded)."""
+        _, known = recon.proxies.pseudo_occupancy(self.config.carving_threshold)
+        if len(new_surface) == 0 or margin <= 0:
+            return np.zeros(0, dtype=np.int64)
+        distance, _ = cKDTree(new_surface).query(recon.proxies.points, k=1, distance_upper_bound=margin)
+        chosen = np.flatnonzero(known & np.isfinite(distance))
+        if len(chosen) > self.config.occupancy_queries:
+            chosen = np.sort(rng.choice(chosen, self.config.occupancy_queries, replace=False))
+        return chosen
+
+    def _record(self, trajectory, step, recon, perceived, current, pose, target, margin,
+                inputs_surface, inputs_filtered, occupancy, history_packed, query_index, occupied,
+                written_surface, written_filtered) -> StepRecord:
+        cfg = self.config
+        height, width = recon.height, recon.width
+        q = cfg.occupancy_queries
+        padded_index = np.full(q, -1, dtype=np.int32)
+        padded_index[:len(query_index)] = query_index
+        targets = np.zeros(q, dtype=np.uint8)
+        targets[:len(query_index)] = occupied[query_index]
+        surface = recon.surface
+        return StepRecord(
+            explorer_id=self.explorer_id, trajectory=int(trajectory), step=step,
+            weights_version=self.weights_version,
+            rgb=np.stack([p.rgb for p in perceived]),
+            depth=np.stack([_depth16(p.depth, height, width) for p in perceived]),
+            world_T_cam=np.stack([p.world_T_cam for p in perceived]).astype(np.float32),
+            view_world_T_cam=current.astype(np.float32),
+            pose_index=np.array([pose, target], dtype=np.int64),
+            margin=np.array([margin], dtype=np.float32),
+            inputs_surface_rows=np.array([inputs_surface], dtype=np.int64),
+            inputs_filtered_rows=np.array([inputs_filtered], dtype=np.int64),
+            proxy_occupancy=occupancy.numpy().astype(np.float16),
+            proxy_history=history_packed,
+            query_index=padded_index,
+            query_count=np.array([len(query_index)], dtype=np.int64),
+            query_occupancy=targets,
+            coverage_world_T_cam=np.concatenate([current[None], np.stack([p.world_T_cam for p in perceived])]
+                                                ).astype(np.float32),
+            coverage_target=np.array([0.0] + [p.gain for p in perceived], dtype=np.float32),
+            surface_xyz=surface.points[written_surface:surface.count].copy(),
+            surface_frame=surface.frame[written_surface:surface.count].copy(),
+            filtered_row=surface.filtered_rows[written_filtered:].astype(np.int32),
+        )
+
+
+def _depth16(depth, height: int, width: int) -> np.ndarray:
+    if depth is None:
+        return np.zeros((height, width), dtype=np.float16)
+    return np.asarray(depth, dtype=np.float16)
+
+
+def fresh_explorer(config: ExplorerConfig, models: ModelsConfig, seed: int = 0, **kwargs) -> Explorer:
+    """An explorer with freshly initialised (seeded) networks."""
+    return Explorer(config, models, Networks.fresh(models, seed), **kwargs)

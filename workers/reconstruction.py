@@ -1,0 +1,180 @@
+"""One trajectory's reconstruction state and the decisions made from it.
+
+Shared by the explorer (training, self-supervision) and the MACARONS planner
+(evaluation): frames come in as RGB + pose, their depth comes from a
+DepthSource, the edge-filtered depth is back-projected into S_t, proxies are
+carved and their camera histories updated, and candidate poses are scored with
+the occupancy and coverage networks in the current camera's view space.
+
+All state is in normalised units: world positions divided by the scene box
+diagonal (`scale`), as the networks expect (docs/models.md).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from models.camera_history import encode_history
+from models.candidate_gains import candidate_gains
+from models.config import ModelsConfig
+from models.depth_points import edge_filter_mask, sample_surface_points
+from scenes.camera import invert_rigid
+from scenes.types import Box, Frame
+from workers.config import ExplorerConfig
+from workers.depth_source import DepthSource, rgb_tensor
+from workers.networks import Networks
+from workers.proxies import ProxyState, sample_proxies
+from workers.surface_cloud import SurfaceCloud
+
+
+def normalised_pose(world_T_cam: np.ndarray, scale: float) -> np.ndarray:
+    """The same camera with its translation divided by the scene scale (4, 4) float64."""
+    pose = np.array(world_T_cam, dtype=np.float64)
+    pose[..., :3, 3] /= scale
+    return pose
+
+
+@dataclass(frozen=True)
+class Perceived:
+    """One captured frame after perception.
+
+    rgb: (H, W, 3) uint8; world_T_cam: (4, 4) normalised pose;
+    depth: (H, W) float32 normalised depth used (0 where none; None when the frame
+      had no depth, e.g. no source frame yet);
+    points: (M, 3) float32 back-projected, edge-filtered points within sensor range;
+    gain: pseudo-GT coverage gain against S_t as it was before integration.
+    """
+
+    rgb: np.ndarray
+    world_T_cam: np.ndarray
+    depth: np.ndarray | None
+    points: np.ndarray
+    gain: int
+
+
+class Reconstruction:
+    """S_t, S'_t and the proxies of one trajectory, fed frame by frame."""
+
+    def __init__(self, box: Box, K: np.ndarray, height: int, width: int, config: ExplorerConfig,
+                 models: ModelsConfig, networks: Networks, depth_source: DepthSource, seed: int,
+                 max_frames: int | None = None):
+        self.config = config
+        self.models = models
+        self.networks = networks
+        self.depth_source = depth_source
+        self.K = np.asarray(K, dtype=np.float64)
+        self.K_torch = torch.from_numpy(self.K.astype(np.float32))
+        self.height, self.width = int(height), int(width)
+        self.scale = box.diagonal
+        self.box_minimum = box.minimum / self.scale
+        self.box_maximum = box.maximum / self.scale
+        self.box_longest_side = float(np.max(box.extent) / self.scale)
+        sequence = np.random.SeedSequence([int(seed), 0x5EED])
+        self.rng = np.random.default_rng(sequence.spawn(1)[0])
+        self.generator = torch.Generator().manual_seed(int(sequence.generate_state(1)[0]))
+        self.proxies = ProxyState(sample_proxies(self.box_minimum, self.box_maximum, config.proxies,
+                                                 self.rng),
+                                  models.history.elevation_bins, models.history.azimuth_bins)
+        points_per_frame = int(config.point_fraction * self.height * self.width)
+        if max_frames is None:
+            max_frames = config.initial_frames + 1 + config.steps * config.frames_per_step
+        capacity = config.surface_capacity or max_frames * points_per_frame
+        self.surface = SurfaceCloud(self.box_minimum, self.box_maximum, config.cells,
+                                    config.cell_capacity, config.epsilon, capacity,
+                                    seed=int(self.rng.integers(1 << 31)))
+        self.sources: deque = deque(maxlen=max(1, models.depth.num_sources))
+        self.frames_seen = 0
+
+    # ---- perception ------------------------------------------------------------------
+    def perceive(self, frame: Frame, keep_as_source: bool = True) -> Perceived:
+        """Depth, filtering and back-projection of one frame; S_t is left unchanged.
+
+        The frame then becomes a source of the next frames' depth.
+        """
+        world_T_cam = normalised_pose(frame.world_T_cam, self.scale)
+        depth = self.depth_source.depth(frame, world_T_cam, list(self.sources), self.K, self.scale)
+        points = np.zeros((0, 3), dtype=np.float32)
+        gain = 0
+        if depth is not None:
+            usable = np.where(depth <= self.config.sensor_range, depth, 0.0).astype(np.float32)
+            depth_t = torch.from_numpy(usable)
+            rgb = rgb_tensor(frame.rgb)
+            mask = edge_filter_mask(depth_t[None], rgb[None])[0]
+            points = sample_surface_points(depth_t, torch.from_numpy(world_T_cam.astype(np.float32)),
+                                           self.K_torch, mask, self.config.point_fraction,
+                                           self.generator).numpy()
+            gain = self.surface.coverage_gain(points)
+        if keep_as_source:
+            self.sources.append((rgb_tensor(frame.rgb), world_T_cam))
+        return Perceived(rgb=frame.rgb, world_T_cam=world_T_cam, depth=depth, points=points, gain=gain)
+
+    def integrate(self, perceived: list[Perceived]) -> tuple[int, int]:
+        """Add the frames' points to S_t, carve the proxies and update their histories
+        with the frames' depth maps. Returns the rows [a, b) added to S_t."""
+        start = self.surface.count
+        depths, poses = [], []
+        for item in perceived:
+            self.surface.add(item.points, self.frames_seen)
+            self.frames_seen += 1
+            if item.depth is not None:
+                depths.append(item.depth)
+                poses.append(item.world_T_cam)
+        cfg = self.config
+        self.proxies.integrate(depths, poses, self.K, cfg.sensor_range, cfg.carving_tolerance,
+                               cfg.history_tolerance)
+        return start, self.surface.count
+
+    def refill(self, everything: bool) -> np.ndarray:
+        """Offer pending S_t points to the cells of S'_t; returns the rows that joined."""
+        return self.surface.offer(None if everything else self.config.refill_points)
+
+    # ---- decision --------------------------------------------------------------------
+    @torch.no_grad()
+    def occupancy(self, world_T_cam: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(occupancy (P,), history features (P, n_sh)) of the proxies, predicted in the
+        view space of the camera world_T_cam (normalised)."""
+        cam_T_world = torch.from_numpy(invert_rigid(world_T_cam).astype(np.float32))
+        rotation, translation = cam_T_world[:3, :3], cam_T_world[:3, 3]
+        query = self.proxies.points_torch @ rotation.T + translation
+        surface = torch.from_numpy(self.surface.filtered()) @ rotation.T + translation
+        history = self.models.history
+        features = encode_history(self.proxies.history, rotation, history.sh_degrees,
+                                  history.elevation_bins, history.azimuth_bins)
+        occupancy = self.networks.occupancy(query[None], surface[None],
+                                            torch.tensor([surface.shape[0]]), features[None])[0]
+        return occupancy, features
+
+    @torch.no_grad()
+    def gains(self, world_T_cam: np.ndarray, candidate_world_T_cam: np.ndarray,
+              occupancy: torch.Tensor, features: torch.Tensor) -> np.ndarray:
+        """(C,) predicted coverage gains of candidate cameras (C, 4, 4) (normalised),
+        all in one batched call, in the view space of world_T_cam."""
+        cam_T_world = invert_rigid(world_T_cam)
+        view_T_candidates = torch.from_numpy((cam_T_world @ candidate_world_T_cam).astype(np.float32))
+        rotation = torch.from_numpy(cam_T_world[:3, :3].astype(np.float32))
+        translation = torch.from_numpy(cam_T_world[:3, 3].astype(np.float32))
+        query = self.proxies.points_torch @ rotation.T + translation
+        result = candidate_gains(self.networks.coverage, query, occupancy, features, view_T_candidates,
+                                 self.K_torch, self.height, self.width, self.generator,
+                                 max_depth=self.config.sensor_range)
+        return result.gains.numpy().astype(np.float64)
+
+
+def choose_best(candidates: np.ndarray, gains: np.ndarray, rng: np.random.Generator) -> int:
+    """The candidate with the largest gain; a seeded draw among ties, and among all
+    candidates when none scores above zero."""
+    gains = np.asarray(gains, dtype=np.float64)
+    if not np.any(gains > 0):
+        return int(rng.choice(candidates))
+    top = candidates[gains >= gains.max()]
+    return int(rng.choice(top))
+
+
+def unvisited_first(candidates: np.ndarray, visited) -> np.ndarray:
+    """Unvisited candidates, or all of them when every one was visited (REFERENCE)."""
+    fresh = candidates[~np.isin(candidates, np.asarray(list(visited), dtype=np.int64))]
+    return fresh if len(fresh) else candidates
