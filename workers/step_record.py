@@ -185,3 +185,33 @@ def explorer_schema(config, models, height: int, width: int) -> Schema:
     return macarons_schema(height, width, config.frames_per_step, config.proxies,
                            config.occupancy_queries, models.history.num_bins,
                            surface_capacity_of(config, height, width))
+
+
+def read_step(store, explorer_id: int, slot: int, step: int) -> StepRecord:
+    """Rebuild a committed step's StepRecord from a memory store's arrays (for checks and tools;
+    the learner samples through memory_store.MemorySampler)."""
+    from memory_store import layout
+
+    schema, settings = store.schema, store.settings
+    prefix = f"{layout.explorer_name(explorer_id)}/{layout.slot_name(slot)}"
+    committed = int(store.read_commit_table(explorer_id)[slot, layout.COMMITTED])
+    if not 0 <= step < committed:
+        raise IndexError(f"{prefix}: step {step} is not committed ({committed} steps are)")
+    steps = store.open_array(f"{prefix}/{layout.STEPS}")[...]
+    ids = steps[step, :layout.STEP_FIXED_COLUMNS]
+    groups = schema.append_groups
+    n = settings.frames_per_step
+
+    def rows(name):
+        spec = schema[name]
+        column = layout.STEP_FIXED_COLUMNS + groups.index(spec.append_group)
+        begin = int(steps[step - 1, column]) if step else 0
+        return store.open_array(f"{prefix}/{name}")[begin:int(steps[step, column])]
+
+    values = {name: store.open_array(f"{prefix}/{name}")[step * n + 1:(step + 1) * n + 1]
+              for name in FRAME_FIELDS}
+    values.update({name: store.open_array(f"{prefix}/{name}")[step] for name in ROW_FIELDS})
+    values.update({name: rows(name) for name in APPEND_FIELDS})
+    return StepRecord(explorer_id=int(ids[layout.STEP_EXPLORER]), trajectory=int(ids[layout.STEP_TRAJECTORY]),
+                      step=int(ids[layout.STEP_INDEX]), weights_version=int(ids[layout.STEP_WEIGHTS]),
+                      **values)

@@ -1,0 +1,131 @@
+"""Explorer parts: config validation, surface cells, histories behind a wall, RGB only."""
+
+import numpy as np
+import pytest
+
+from conf_errors import ConfigError
+from scenes.camera import intrinsics
+from workers.config import ExplorerConfig
+from workers.explorer import Explorer
+from workers.networks import Networks
+from workers.proxies import ProxyState, pack_history, unpack_history
+from workers.surface_cloud import SurfaceCloud, cell_grid_shape
+
+from explorer_fixtures import castle, explorer_config, models_config
+
+
+@pytest.mark.parametrize("key, value", [
+    ("frames_per_step", 0), ("carving_threshold", 0.0), ("carving_threshold", 1.5),
+    ("carving_tolerance", -0.1), ("proxies", 0), ("epsilon", -1.0), ("steps", 1.5),
+    ("sensor_range", 0.0), ("initial_frames", 0),
+])
+def test_invalid_explorer_values_name_their_key(key, value):
+    with pytest.raises(ConfigError, match=f"explorer.{key}"):
+        ExplorerConfig.from_dict({key: value})
+
+
+def test_unknown_keys_and_bad_margins_are_refused():
+    with pytest.raises(ConfigError, match="explorer.frames"):
+        ExplorerConfig.from_dict({"frames": 3})
+    with pytest.raises(ConfigError, match="margin.end_fraction"):
+        ExplorerConfig.from_dict({}, {"end_fraction": -0.5})
+    with pytest.raises(ConfigError, match="margin.schedule"):
+        ExplorerConfig.from_dict({}, {"schedule": "cubic"})
+    assert ExplorerConfig.from_dict({"carving_threshold": 1.0}).carving_threshold == 1.0
+
+
+def test_cell_grid_follows_the_box_shape():
+    shape = cell_grid_shape(np.array([4.0, 2.0, 1.0]), 64)
+    np.testing.assert_array_equal(shape, [8, 4, 2])
+
+
+def test_cells_cap_dense_regions_and_fill_sparse_ones_first():
+    cloud = SurfaceCloud(np.zeros(3), np.ones(3), cells=8, cell_capacity=10, epsilon=0.01,
+                         capacity=1000, seed=0)
+    rng = np.random.default_rng(0)
+    dense = rng.uniform(0.0, 0.5, (300, 3))          # one cell (of 2 x 2 x 2)
+    sparse = rng.uniform(0.5, 1.0, (5, 3))           # the opposite cell
+    cloud.add(dense, 0)
+    cloud.add(sparse, 1)
+    joined = cloud.offer(limit=8)
+    # Round-robin, least-filled first: the 8 first go 4 / 4 to the two non-empty cells.
+    assert len(joined) == 8
+    assert np.sum(cloud.points[joined, 0] >= 0.5) == 4
+    cloud.offer(limit=None)
+    assert len(cloud.filtered_rows) == 10 + 5
+    assert np.all(cloud.cell_counts <= 10)
+    assert len(np.unique(cloud.filtered_rows)) == len(cloud.filtered_rows)
+    assert cloud.pending.size == 0
+
+
+def test_coverage_gain_counts_new_surface_at_a_uniform_density():
+    cloud = SurfaceCloud(np.zeros(3), np.ones(3), cells=8, cell_capacity=10, epsilon=0.1,
+                         capacity=10000, seed=0)
+    grid = np.stack(np.meshgrid(np.linspace(0.05, 0.45, 5), np.linspace(0.05, 0.45, 5)), -1).reshape(-1, 2)
+    patch = np.c_[grid, np.full(len(grid), 0.5)]            # 0.4 x 0.4 patch, 0.1 apart
+    dense = np.c_[np.random.default_rng(1).uniform(0.0, 0.5, (2000, 2)), np.full(2000, 0.5)]
+    # The same area seen densely or sparsely counts about the same (5 x 5 cells of 0.1).
+    assert cloud.coverage_gain(patch) == 25
+    assert 25 <= cloud.coverage_gain(dense) <= 36
+    cloud.add(patch, 0)
+    assert cloud.coverage_gain(patch + [0, 0, 0.05]) == 0       # within epsilon: not new
+    assert cloud.coverage_gain(patch + [0.5, 0, 0]) == 25       # elsewhere: new
+    assert cloud.coverage_gain(patch + [0, 0, 2.0]) == 0        # outside the box
+
+
+def test_camera_history_of_a_point_behind_a_wall_does_not_record_the_camera():
+    K = intrinsics(40, 60, 60.0)
+    points = np.array([[0.0, 0.0, 3.0], [0.0, 0.0, 8.0], [0.0, 0.0, 5.0]])
+    proxies = ProxyState(points)
+    wall = np.full((40, 60), 5.0, dtype=np.float32)
+    proxies.integrate([wall], [np.eye(4)], K, sensor_range=50.0, carving_tolerance=0.1,
+                      history_tolerance=0.1)
+    recorded = proxies.history.any(dim=1).numpy()
+    np.testing.assert_array_equal(recorded, [True, False, True])
+    np.testing.assert_array_equal(proxies.n_in_view, [1, 1, 1])
+    np.testing.assert_array_equal(proxies.n_behind, [0, 1, 1])
+    np.testing.assert_array_equal(unpack_history(pack_history(proxies.history), 98), proxies.history)
+
+
+class RGBOnlyFrame:
+    """A frame whose ground truth raises when read."""
+
+    def __init__(self, frame):
+        self.rgb = frame.rgb
+        self.world_T_cam = frame.world_T_cam
+
+    @property
+    def depth(self):
+        raise AssertionError("the decision path read Frame.depth")
+
+    @property
+    def mask(self):
+        raise AssertionError("the decision path read Frame.mask")
+
+
+class RGBOnlyScene:
+    def __init__(self, scene):
+        self.scene = scene
+
+    def __getattr__(self, name):
+        if name in ("inside", "surface_triangles", "geometry", "mesh", "renderer"):
+            raise AssertionError(f"the decision path read Scene.{name}")
+        return getattr(self.scene, name)
+
+    def render(self, world_T_cam):
+        return RGBOnlyFrame(self.scene.render(world_T_cam))
+
+    def render_pose(self, index):
+        return RGBOnlyFrame(self.scene.render_pose(index))
+
+
+def test_the_explorer_flies_from_rgb_alone():
+    scene = RGBOnlyScene(castle())
+    models = models_config()
+    explorer = Explorer(explorer_config(steps=3, proxies=500), models, Networks.fresh(models, 0))
+    result = explorer.run(scene, int(scene.start_poses[0]), seed=3)
+    assert len(result.pose_indices) == 4
+    for before, after in zip(result.pose_indices[:-1], result.pose_indices[1:]):
+        assert after in scene.neighbours(int(before))
+    assert result.reconstruction.surface.count > 0
+    assert all(r.depth.max() > 0 for r in result.records)

@@ -1,0 +1,106 @@
+"""Step records: typed <-> memory record <-> Zarr store round trips, unchanged."""
+
+from dataclasses import fields
+
+import numpy as np
+import pytest
+
+from memory_store import MemoryStore, MemoryWriter
+from workers.explorer import Explorer
+from workers.networks import Networks
+from workers.step_record import (StepRecord, explorer_schema, macarons_store_settings, read_step,
+                                 surface_capacity_of)
+
+from explorer_fixtures import castle, explorer_config, models_config
+
+
+def assert_same(a: StepRecord, b: StepRecord):
+    for field in fields(StepRecord):
+        x, y = getattr(a, field.name), getattr(b, field.name)
+        if isinstance(x, np.ndarray):
+            y = np.asarray(y)
+            assert x.shape == y.shape, field.name
+            assert x.dtype == y.dtype, field.name
+            np.testing.assert_array_equal(x, y, err_msg=field.name)
+        else:
+            assert x == y, field.name
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    scene = castle()
+    models = models_config()
+    config = explorer_config(steps=3, proxies=600, occupancy_queries=64)
+    schema = explorer_schema(config, models, scene.height, scene.width)
+    settings = macarons_store_settings(config, scene.height, scene.width, slots_per_explorer=2,
+                                       preset="test")
+    store = MemoryStore.create(tmp_path_factory.mktemp("memory") / "memory.zarr", schema, settings)
+    writer = MemoryWriter(store, explorer_id=3)
+    explorer = Explorer(config, models, Networks.fresh(models, 0), explorer_id=3, writer=writer,
+                        depth="ground_truth", weights_version=7)
+    result = explorer.run(scene, int(scene.start_poses[1]), seed=5)
+    return store, result, config, scene
+
+
+def test_records_round_trip_through_the_memory_record(written):
+    _, result, _, _ = written
+    for record in result.records:
+        assert_same(record, StepRecord.from_memory(record.to_memory()))
+
+
+def test_records_round_trip_through_the_store(written):
+    store, result, config, scene = written
+    assert len(result.records) == config.steps
+    for record in result.records:
+        assert (record.explorer_id, record.weights_version) == (3, 7)
+        assert_same(record, read_step(store, 3, 0, record.step))
+    frame0 = store.open_array("explorer_003/slot_00/rgb")[0]
+    np.testing.assert_array_equal(frame0, result.start.rgb)
+    proxies = store.open_array("explorer_003/slot_00/proxy_xyz")[...]
+    np.testing.assert_array_equal(proxies, result.reconstruction.proxies.points.astype(np.float32))
+
+
+def test_replayed_surface_state_matches_the_explorer(written):
+    """The learner's view of S_t and S'_t, rebuilt from appended rows, is the explorer's."""
+    store, result, _, _ = written
+    records = [read_step(store, 3, 0, s) for s in range(len(result.records))]
+    surface = np.concatenate([r.surface_xyz for r in records])
+    filtered = np.concatenate([r.filtered_row for r in records])
+    recon = result.reconstruction
+    np.testing.assert_array_equal(surface, recon.surface.points[:recon.surface.count])
+    np.testing.assert_array_equal(filtered, recon.surface.filtered_rows)
+    for r in records:
+        assert 0 < r.inputs_filtered_rows[0] <= len(filtered)
+        assert r.inputs_surface_rows[0] <= len(surface)
+
+
+def test_schema_sizes_follow_the_config():
+    models = models_config()
+    config = explorer_config(steps=4, frames_per_step=3, proxies=123, occupancy_queries=45)
+    schema = explorer_schema(config, models, 36, 64)
+    assert schema["proxy_xyz"].row_shape == (123, 3)
+    assert schema["proxy_history"].row_shape == (123, 13)
+    assert schema["query_index"].row_shape == (45,)
+    assert schema["coverage_target"].row_shape == (4,)
+    assert schema["surface_xyz"].capacity == surface_capacity_of(config, 36, 64) == \
+        (2 + 1 + 4 * 3) * int(0.1 * 36 * 64)
+
+
+def test_a_record_of_the_wrong_shape_is_refused_and_nothing_is_lost(written):
+    store, result, config, scene = written
+    writer = MemoryWriter(store, explorer_id=4)
+    explorer = Explorer(config, models_config(), Networks.fresh(models_config(), 0), explorer_id=4,
+                        writer=writer, depth="ground_truth")
+    good = explorer.run(scene, int(scene.start_poses[0]), seed=2).records[0]
+    bad = StepRecord(**{**{f.name: getattr(good, f.name) for f in fields(StepRecord)},
+                        "trajectory": 1, "step": 0, "query_index": good.query_index[:-1]})
+    writer.begin_trajectory(*_meta(writer, good, result))
+    with pytest.raises(Exception, match="query_index"):
+        writer.write_step(bad.to_memory())
+    assert_same(good, read_step(store, 4, 0, 0))
+
+
+def _meta(writer, good, result):
+    from memory_store.records import TrajectoryMeta
+    return (TrajectoryMeta(writer.explorer_id, "castle", 0, 0), result.start.slot_arrays(),
+            result.start.frame0())
