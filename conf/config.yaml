@@ -3,6 +3,7 @@
 defaults:
   - preset: cpu
   - scene: procedural
+  - margin: arctan
   - task: train
   - _self_
 

@@ -76,3 +76,24 @@ memory:
   prefetch_depth: 2
   batch_timeout_s: 30.0
   cache_slots: 64
+
+# workers room (explorer): trajectory loop and self-supervision. Lengths are fractions of the
+# box diagonal; the carving margin schedule is the `margin:` group (conf/margin/).
+explorer:
+  steps: 100
+  frames_per_step: 4
+  initial_frames: 2
+  proxies: 5000
+  carving_tolerance: 0.02
+  carving_threshold: 0.95
+  history_tolerance: 0.02
+  point_fraction: 0.05
+  epsilon: 0.02
+  cells: 100
+  cell_capacity: 300
+  refill_points: 300
+  refill_every: 20
+  sensor_range: 1.0
+  occupancy_queries: 2048
+  surface_capacity: 0
+  seed: 0

@@ -76,3 +76,24 @@ memory:
   prefetch_depth: 2
   batch_timeout_s: 10.0
   cache_slots: 8
+
+# workers room (explorer): trajectory loop and self-supervision. Lengths are fractions of the
+# box diagonal; the carving margin schedule is the `margin:` group (conf/margin/).
+explorer:
+  steps: 8
+  frames_per_step: 2
+  initial_frames: 2
+  proxies: 2000
+  carving_tolerance: 0.01
+  carving_threshold: 0.95
+  history_tolerance: 0.01
+  point_fraction: 0.1
+  epsilon: 0.04
+  cells: 50
+  cell_capacity: 200
+  refill_points: 200
+  refill_every: 3
+  sensor_range: 1.0
+  occupancy_queries: 512
+  surface_capacity: 0
+  seed: 0

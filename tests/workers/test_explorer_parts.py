@@ -129,3 +129,20 @@ def test_the_explorer_flies_from_rgb_alone():
         assert after in scene.neighbours(int(before))
     assert result.reconstruction.surface.count > 0
     assert all(r.depth.max() > 0 for r in result.records)
+
+
+@pytest.mark.parametrize("preset", ["tiny", "cpu", "paper"])
+@pytest.mark.parametrize("margin", ["arctan", "linear", "constant"])
+def test_presets_and_margin_group_compose(preset, margin):
+    from hydra import compose, initialize_config_dir
+
+    from explorer_fixtures import ROOT
+    from workers.margins import carving_margin
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose("config", overrides=[f"preset={preset}", f"margin={margin}"])
+    config = ExplorerConfig.from_cfg(cfg)
+    assert config.margin.schedule == margin
+    margins = [carving_margin(config.margin, s, config.steps, 2.0) for s in range(config.steps)]
+    assert np.all(np.diff(margins) >= -1e-12)
+    assert 0 <= min(margins) and max(margins) <= 2.0 * config.margin.end_fraction + 1e-12
