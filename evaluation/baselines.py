@@ -102,4 +102,9 @@ def make_policy(name: str, config: EvaluationConfig) -> Policy:
                                          config.coverage.sensor_range)
     if name == "oracle":
         return GreedyOracle()
+    if name in ("macarons", "macarons_perfect_depth"):
+        # The learned planner lives in the workers room; imported only when asked for.
+        from workers.planner import make_planner
+
+        return make_planner(name, config)
     raise ValueError(f"unknown policy {name!r}")

@@ -14,7 +14,10 @@ from typing import Any, Mapping
 from conf_errors import ConfigError
 
 VARIANTS = ("visibility", "backprojection")
-POLICIES = ("random", "volumetric", "oracle")
+POLICIES = ("random", "volumetric", "oracle", "macarons", "macarons_perfect_depth")
+# The learned planners (workers.planner): they need `evaluation.weights` and the explorer /
+# models sections, gathered into EvaluationConfig.planner by from_cfg.
+LEARNED_POLICIES = ("macarons", "macarons_perfect_depth")
 
 
 def _number(section: str, d: Mapping[str, Any], key: str, kind, low=None, high=None,
@@ -108,6 +111,8 @@ class EvaluationConfig:
     seed: base seed of point sampling and of the random policies.
     progress: draw a progress bar.
     write_trajectories: one JSON file per (scene, policy, start).
+    weights: checkpoint of the learned planners, or None (freshly initialised, seeded).
+    planner: workers.planner.PlannerSettings when a learned policy is asked for, else None.
     """
 
     coverage: CoverageConfig
@@ -119,6 +124,8 @@ class EvaluationConfig:
     seed: int = 0
     progress: bool = True
     write_trajectories: bool = True
+    weights: str | None = None
+    planner: Any = None
 
     @staticmethod
     def from_dict(d: Mapping[str, Any], policy: Any = None, seed: int = 0) -> "EvaluationConfig":
@@ -128,7 +135,7 @@ class EvaluationConfig:
             raise ConfigError(section, f"must be a mapping, got {type(d).__name__}")
         known = {"variant", "n_points", "sensor_range", "depth_tolerance", "cover_distance",
                  "pixel_slack", "voxel_cells", "ray_stride", "steps", "n_starts",
-                 "frames_per_step", "progress", "write_trajectories"}
+                 "frames_per_step", "progress", "write_trajectories", "weights"}
         for key in d:
             if key not in known:
                 raise ConfigError(f"{section}.{key}", f"unknown key; known: {sorted(known)}")
@@ -153,6 +160,9 @@ class EvaluationConfig:
         for key in ("progress", "write_trajectories"):
             if key in d and not isinstance(d[key], bool):
                 raise ConfigError(f"{section}.{key}", f"must be true or false, got {d[key]!r}")
+        weights = d.get("weights")
+        if weights is not None and (not isinstance(weights, str) or not weights):
+            raise ConfigError(f"{section}.weights", f"must be a checkpoint path or null, got {weights!r}")
         if isinstance(seed, bool) or not isinstance(seed, int):
             raise ConfigError("seed", f"must be an integer, got {seed!r}")
         return EvaluationConfig(
@@ -165,6 +175,7 @@ class EvaluationConfig:
             seed=seed,
             progress=bool(d.get("progress", True)),
             write_trajectories=bool(d.get("write_trajectories", True)),
+            weights=weights,
         )
 
     @staticmethod
@@ -178,14 +189,23 @@ class EvaluationConfig:
         policy = cfg.get("policy")
         if policy is not None and not isinstance(policy, str):
             policy = [str(name) for name in policy]
-        return EvaluationConfig.from_dict(plain, policy=policy, seed=cfg.get("seed", 0))
+        config = EvaluationConfig.from_dict(plain, policy=policy, seed=cfg.get("seed", 0))
+        if set(config.policies) & set(LEARNED_POLICIES):
+            from dataclasses import replace
+
+            from workers.planner import PlannerSettings
+
+            config = replace(config, planner=PlannerSettings.from_cfg(cfg, config.weights, config.seed))
+        return config
 
     def as_dict(self) -> dict:
         """JSON-ready copy, recorded in every output."""
         out = {}
         for field in fields(self):
             value = getattr(self, field.name)
-            if hasattr(value, "__dataclass_fields__"):
+            if field.name == "planner":
+                value = None if value is None else value.as_dict()
+            elif hasattr(value, "__dataclass_fields__"):
                 value = {f.name: getattr(value, f.name) for f in fields(value)}
             elif isinstance(value, tuple):
                 value = list(value)

@@ -71,26 +71,32 @@ def in_view(points: np.ndarray, world_T_cam: np.ndarray, K: np.ndarray, height: 
 def depth_slope(depth_map: np.ndarray) -> np.ndarray:
     """(H, W) local depth change per pixel, |dz/du| + |dz/dv|.
 
-    Each derivative is the smaller one-sided difference, so a depth
-    discontinuity (an occlusion edge) does not count as slope; a neighbour
-    that missed all geometry is ignored.
+    Per axis, where the depth is monotone through a pixel the smaller
+    one-sided difference is its slope; where it is not (the pixel is a local
+    extremum, e.g. a pole or ledge a pixel wide, or sits on an occlusion
+    edge with the far side on both hands) the slope is 0, so thin occluders
+    keep their full occluding power. A neighbour that missed all geometry
+    or lies outside the image leaves the other side's difference.
     """
     depth = depth_map.astype(np.float64)
     hit = depth > 0
 
     def one_axis(axis: int) -> np.ndarray:
-        forward = np.full(depth.shape, np.inf)
-        backward = np.full(depth.shape, np.inf)
-        difference = np.abs(np.diff(depth, axis=axis))
+        forward = np.full(depth.shape, np.nan)
+        backward = np.full(depth.shape, np.nan)
+        difference = np.diff(depth, axis=axis)
         both = np.logical_and(np.take(hit, range(depth.shape[axis] - 1), axis=axis),
                               np.take(hit, range(1, depth.shape[axis]), axis=axis))
-        difference[~both] = np.inf
+        difference[~both] = np.nan
         if axis == 0:
             forward[:-1], backward[1:] = difference, difference
         else:
             forward[:, :-1], backward[:, 1:] = difference, difference
-        smallest = np.minimum(forward, backward)
-        return np.where(np.isfinite(smallest), smallest, 0.0)
+        monotone = forward * backward > 0
+        smaller = np.fmin(np.abs(forward), np.abs(backward))
+        one_sided = np.isnan(forward) | np.isnan(backward)
+        slope = np.where(monotone | one_sided, smaller, 0.0)
+        return np.nan_to_num(slope, nan=0.0)
 
     return one_axis(0) + one_axis(1)
 
