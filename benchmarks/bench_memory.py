@@ -40,16 +40,18 @@ def macarons_schema(height, width, proxies, occ_rows, cov_cameras, cov_tokens, s
                     codecs="compact"):
     """A representative MACARONS schema (the explorer defines the real one).
 
-    codecs "compact": fewest bytes (zstd 19 on frames, bit-pattern delta on depth);
+    codecs "compact": fewest bytes (zstd 19 on frames, bit-pattern deltas on depth and on the
+    surface cloud, whose points are appended in image order);
     "balanced": blosc-zstd level 5 everywhere; "fast": blosc-lz4 (fastest writes)."""
     cname, level = ("blosc-lz4", 5) if codecs == "fast" else ("blosc-zstd", 5)
     floats = Codec(compressor=cname, level=level, shuffle="shuffle")
     bits = Codec(compressor=cname, level=level, shuffle="bitshuffle")
     image = Codec(compressor=cname, level=level, shuffle="noshuffle")
-    depth = bits
+    depth, cloud = bits, floats
     if codecs == "compact":
         image = Codec(compressor="zstd", level=19)
         depth = Codec(compressor="blosc-zstd", level=5, shuffle="bitshuffle", predictor="bitdelta")
+        cloud = Codec(compressor="blosc-zstd", level=5, shuffle="shuffle", predictor="bitdelta_rows")
     # Several steps per chunk: a reader of the cloud "as of step t" decodes few chunks, and
     # a step rewrites at most two (the writer appends, whole chunks land atomically).
     chunk_rows = 1 << int(np.ceil(np.log2(8 * step_rows)))
@@ -65,7 +67,7 @@ def macarons_schema(height, width, proxies, occ_rows, cov_cameras, cov_tokens, s
         ArraySpec("cov_tokens", "step", (cov_cameras, cov_tokens, 4), "float16", floats),
         ArraySpec("cov_history", "step", (cov_cameras, cov_tokens, HISTORY_BYTES), "uint8", bits),
         ArraySpec("cov_gain", "step", (cov_cameras,), "float32", floats),
-        ArraySpec("surface_xyz", "append", (3,), "float16", floats, capacity=surface_capacity,
+        ArraySpec("surface_xyz", "append", (3,), "float16", cloud, capacity=surface_capacity,
                   chunk_rows=chunk_rows, append_group="surface"),
         ArraySpec("surface_step", "append", (), "int16", bits, capacity=surface_capacity,
                   chunk_rows=chunk_rows, append_group="surface"),

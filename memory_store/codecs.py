@@ -27,47 +27,54 @@ def _unsigned(dtype: np.dtype) -> np.dtype:
     return np.dtype(f"<u{dtype.itemsize}").newbyteorder(dtype.byteorder if dtype.byteorder in "<>" else "=")
 
 
-def bitdelta_encode(values: np.ndarray) -> np.ndarray:
-    """Zigzag-coded differences of bit patterns along the last axis, in values' dtype."""
-    bits = np.ascontiguousarray(values).view(_unsigned(values.dtype))
+def bitdelta_encode(values: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Zigzag-coded differences of bit patterns along `axis`, in values' dtype."""
+    bits = np.moveaxis(np.ascontiguousarray(values).view(_unsigned(values.dtype)), axis, -1)
     diff = bits.copy()
     diff[..., 1:] = bits[..., 1:] - bits[..., :-1]
+    diff = np.ascontiguousarray(np.moveaxis(diff, -1, axis))
     signed = diff.view(np.dtype(f"i{values.dtype.itemsize}"))
     zigzag = (signed << 1) ^ (signed >> (8 * values.dtype.itemsize - 1))
     return zigzag.view(values.dtype)
 
 
-def bitdelta_decode(encoded: np.ndarray) -> np.ndarray:
+def bitdelta_decode(encoded: np.ndarray, axis: int = -1) -> np.ndarray:
     """Inverse of bitdelta_encode."""
     unsigned = _unsigned(encoded.dtype)
     zigzag = np.ascontiguousarray(encoded).view(unsigned)
     diff = (zigzag >> 1) ^ (unsigned.type(0) - (zigzag & 1))
-    return np.cumsum(diff, axis=-1, dtype=unsigned).view(encoded.dtype)
+    return np.ascontiguousarray(np.cumsum(diff, axis=axis, dtype=unsigned)).view(encoded.dtype)
 
 
 @dataclass(frozen=True)
 class BitDeltaCodec(ArrayArrayCodec):
-    """zarr array-to-array codec applying bitdelta_encode to every chunk (shape and dtype kept)."""
+    """zarr array-to-array codec applying bitdelta_encode along `axis` of every chunk
+    (-1: along image rows; 0: between consecutive rows of an appended point cloud).
+    Shape and dtype are kept."""
 
     is_fixed_size = True
+    axis: int = -1
+
+    def __init__(self, axis: int = -1):
+        object.__setattr__(self, "axis", int(axis))
 
     @classmethod
     def from_dict(cls, data) -> "BitDeltaCodec":
-        parse_named_configuration(data, BITDELTA, require_configuration=False)
-        return cls()
+        _, configuration = parse_named_configuration(data, BITDELTA, require_configuration=False)
+        return cls(**(configuration or {}))
 
     def to_dict(self) -> dict:
-        return {"name": BITDELTA}
+        return {"name": BITDELTA, "configuration": {"axis": self.axis}}
 
     def resolve_metadata(self, chunk_spec: ArraySpec) -> ArraySpec:
         return chunk_spec
 
     def _encode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        encoded = bitdelta_encode(chunk_array.as_numpy_array())
+        encoded = bitdelta_encode(chunk_array.as_numpy_array(), self.axis)
         return chunk_spec.prototype.nd_buffer.from_numpy_array(encoded)
 
     def _decode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        decoded = bitdelta_decode(chunk_array.as_numpy_array())
+        decoded = bitdelta_decode(chunk_array.as_numpy_array(), self.axis)
         return chunk_spec.prototype.nd_buffer.from_numpy_array(decoded)
 
     async def _encode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:

@@ -111,8 +111,8 @@ def zarr_codecs(spec: ArraySpec) -> tuple[list, list]:
     if codec.predictor == "delta":
         with quiet_numcodecs():
             filters.append(DeltaCodec(dtype=spec.np_dtype.str))
-    elif codec.predictor == "bitdelta":
-        filters.append(BitDeltaCodec())
+    elif codec.predictor in ("bitdelta", "bitdelta_rows"):
+        filters.append(BitDeltaCodec(axis=-1 if codec.predictor == "bitdelta" else 0))
     if codec.compressor == "none":
         compressors: list = []
     elif codec.compressor == "zstd":

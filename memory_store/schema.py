@@ -25,7 +25,7 @@ import numpy as np
 KINDS = ("slot", "frame", "step", "append")
 COMPRESSORS = ("none", "zstd", "blosc-zstd", "blosc-lz4")
 SHUFFLES = ("noshuffle", "shuffle", "bitshuffle")
-PREDICTORS = ("none", "delta", "bitdelta")
+PREDICTORS = ("none", "delta", "bitdelta", "bitdelta_rows")
 # Bumped whenever the on-disk layout written by this package changes meaning.
 LAYOUT_VERSION = 1
 
@@ -43,8 +43,9 @@ class Codec:
     predictor: "delta" stores differences of consecutive elements (integer dtypes only:
       wrapping integer arithmetic keeps it lossless); "bitdelta" stores zigzag-coded
       differences of the bit patterns along the last axis (any dtype, lossless; made for
-      smooth float images such as predicted depth, see memory_store/codecs.py). Both come
-      after the optional transpose.
+      smooth float images such as predicted depth, see memory_store/codecs.py);
+      "bitdelta_rows" the same between consecutive rows (axis 0 of a chunk: points
+      appended in image order). All come after the optional transpose.
     transpose: an order of the row axes (e.g. (2, 0, 1) to store an (H, W, 3) image
       channel-first so that the delta runs along image rows), or None.
     """

@@ -14,9 +14,11 @@ def test_exact_for_every_bit_pattern(dtype):
     rng = np.random.default_rng(0)
     size = np.dtype(dtype).itemsize
     raw = rng.integers(0, 256, size=(7, 33 * size), dtype=np.uint8).view(dtype)  # NaNs and infs included
-    encoded = bitdelta_encode(raw)
-    assert encoded.dtype == raw.dtype and encoded.shape == raw.shape
-    assert bitdelta_decode(encoded).tobytes() == raw.tobytes()
+    for axis in (-1, 0):
+        encoded = bitdelta_encode(raw, axis)
+        assert encoded.dtype == raw.dtype and encoded.shape == raw.shape
+        assert bitdelta_decode(encoded, axis).tobytes() == raw.tobytes()
+    assert not np.array_equal(bitdelta_encode(raw, 0), bitdelta_encode(raw, -1))
 
 
 def test_smooth_rows_become_small_numbers():
@@ -33,16 +35,22 @@ def test_smooth_rows_become_small_numbers():
 def test_stored_through_zarr_and_read_back_by_a_fresh_open(tmp_path):
     schema = Schema(version=1, arrays=(
         ArraySpec("depth", "frame", (5, 9), "float16", Codec(predictor="bitdelta", shuffle="bitshuffle")),
+        ArraySpec("cloud", "append", (3,), "float16", Codec(predictor="bitdelta_rows"), capacity=8, chunk_rows=4),
     ))
     settings = StoreSettings(slots_per_explorer=1, steps_per_trajectory=2, frames_per_step=1)
     store = MemoryStore.create(tmp_path / "m.zarr", schema, settings)
     writer = MemoryWriter(store, 0)
     frames = np.random.default_rng(1).normal(size=(3, 5, 9)).astype(np.float16)
+    cloud = np.random.default_rng(2).normal(size=(5, 3)).astype(np.float16)
     trajectory = writer.begin_trajectory(TrajectoryMeta(0, "s", 0, 0), {}, {"depth": frames[0]})
-    for step in range(2):
-        writer.write_step(StepRecord(0, trajectory, step, 0, frames={"depth": frames[step + 1:step + 2]}))
+    for step, rows in enumerate((cloud[:3], cloud[3:])):
+        writer.write_step(StepRecord(0, trajectory, step, 0, frames={"depth": frames[step + 1:step + 2]},
+                                     append={"cloud": rows}))
     metadata = (tmp_path / "m.zarr" / "explorer_000" / "slot_00" / "depth" / "zarr.json").read_text()
     assert "macarons.bitdelta" in metadata
     sampler = MemorySampler(MemoryStore.open(tmp_path / "m.zarr", schema, settings),
                             {"w": SamplingKind("window", ("depth",), previous=1, following=1)}, prefetch_depth=0)
     assert sampler.read("w", 0, trajectory, 1).arrays["depth"][0].tobytes() == frames.tobytes()
+    steps = MemorySampler(sampler.store, {"s": SamplingKind("step", ("cloud",))}, prefetch_depth=0)
+    assert steps.read("s", 0, trajectory, 0).ragged["cloud"].item(0).tobytes() == cloud[:3].tobytes()
+    assert steps.read("s", 0, trajectory, 1).ragged["cloud"].item(0).tobytes() == cloud.tobytes()
