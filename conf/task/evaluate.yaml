@@ -10,3 +10,6 @@ evaluation:
   # visibility: frustum + range + depth test; backprojection: the authors' protocol.
   variant: visibility
   write_trajectories: true
+  # Learned planners (policy=macarons / macarons_perfect_depth): a checkpoint path, or null for
+  # freshly initialised networks (seeded with `seed`; the run says so).
+  weights: null

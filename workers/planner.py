@@ -1,0 +1,136 @@
+"""The MACARONS next-best-view planner behind the evaluation Policy interface.
+
+Frozen weights, RGB and poses only (``macarons``), or the same planner fed the
+renderer's depth instead of the depth network (``macarons_perfect_depth``, the
+paper's MACARONS-NBV / perfect-depth ablation). At each decision it perceives
+the frames flown through since the last one (depth, back-projection into S_t,
+carving and camera histories), then scores the unvisited candidates with the
+occupancy and coverage networks in one batched call and takes the argmax.
+
+First decision: the evaluation runner shows only the start frame, which has no
+earlier frame to be a depth source, so the network planner decides the first
+move from an empty surface (uniform draws from the untrained occupancy); the
+start frame then serves as a source for the next frames' depth.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from evaluation.policy import Observation, Policy
+from models.config import ModelsConfig
+from scenes.types import Box
+from workers.config import ExplorerConfig
+from workers.depth_source import GroundTruthDepth, NetworkDepth
+from workers.networks import Networks
+from workers.reconstruction import Reconstruction, choose_best, normalised_pose, unvisited_first
+
+LEARNED_POLICIES = ("macarons", "macarons_perfect_depth")
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """What the learned planners need besides the evaluation config.
+
+    explorer, models: the room configs; weights: a checkpoint path, or None for freshly
+    initialised networks seeded with `seed`.
+    """
+
+    explorer: ExplorerConfig
+    models: ModelsConfig
+    weights: str | None = None
+    seed: int = 0
+
+    @classmethod
+    def from_cfg(cls, cfg: Mapping[str, Any], weights: str | None, seed: int) -> "PlannerSettings":
+        return cls(ExplorerConfig.from_cfg(cfg), ModelsConfig.from_cfg(cfg), weights, int(seed))
+
+    def as_dict(self) -> dict:
+        from dataclasses import asdict
+        return {"explorer": self.explorer.as_dict(), "models": asdict(self.models),
+                "weights": self.weights, "seed": self.seed}
+
+
+class MacaronsPlanner(Policy):
+    """The learned planner; perfect_depth: ground-truth depth replaces the depth network.
+
+    max_frames bounds the frames of one trajectory (sizes S_t's buffer).
+    """
+
+    needs_frames = True
+
+    def __init__(self, explorer: ExplorerConfig, models: ModelsConfig, networks: Networks,
+                 perfect_depth: bool = False, max_frames: int | None = None):
+        self.explorer = explorer
+        self.models = models
+        self.networks = networks.eval()
+        self.perfect_depth = bool(perfect_depth)
+        self.name = LEARNED_POLICIES[1] if perfect_depth else LEARNED_POLICIES[0]
+        self.uses_ground_truth = self.perfect_depth
+        self.max_frames = max_frames
+        self.box: Box | None = None
+        self.seed = 0
+        self.reconstruction: Reconstruction | None = None
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, box: Box, seed: int) -> None:
+        self.box = box
+        self.seed = int(seed)
+        self.reconstruction = None
+        self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, 0xB07]))
+
+    def choose(self, observation: Observation, candidates: np.ndarray) -> int:
+        if self.box is None:
+            raise RuntimeError("reset() must be called before choose()")
+        recon = self.reconstruction
+        if recon is None:
+            source = GroundTruthDepth() if self.perfect_depth else NetworkDepth(self.networks.depth)
+            recon = self.reconstruction = Reconstruction(
+                self.box, observation.K, observation.height, observation.width, self.explorer,
+                self.models, self.networks, source, self.seed, max_frames=self.max_frames)
+        if not observation.frames:
+            raise ValueError("the MACARONS planner needs the frames flown through (needs_frames)")
+        perceived = [recon.perceive(frame) for frame in observation.frames]
+        recon.integrate(perceived)
+        recon.refill(everything=observation.step % self.explorer.refill_every == 0)
+        current = normalised_pose(observation.frames[-1].world_T_cam, recon.scale)
+        candidates = np.asarray(candidates, dtype=np.int64)
+        pool = unvisited_first(candidates, observation.visited)
+        poses = observation.candidate_world_T_cam[np.isin(candidates, pool)]
+        occupancy, features = recon.occupancy(current)
+        gains = recon.gains(current, normalised_pose(poses, recon.scale), occupancy, features)
+        return choose_best(pool, gains, self.rng)
+
+
+_NETWORKS: dict = {}
+
+
+def planner_networks(settings: PlannerSettings, stream=sys.stdout) -> Networks:
+    """The planner's networks, loaded (or initialised) once per settings and reused."""
+    key = (settings.weights, settings.seed, repr(settings.models))
+    if key not in _NETWORKS:
+        if settings.weights is None:
+            nets = Networks.fresh(settings.models, settings.seed)
+            print(f"macarons planner: evaluation.weights is null, using freshly initialised "
+                  f"networks (seed {settings.seed})", file=stream)
+        else:
+            nets = Networks.load(settings.weights, settings.models)
+            print(f"macarons planner: weights from {settings.weights}", file=stream)
+        _NETWORKS[key] = nets
+    return _NETWORKS[key]
+
+
+def make_planner(name: str, config) -> MacaronsPlanner:
+    """A fresh planner for evaluation (config: evaluation.config.EvaluationConfig with `planner`)."""
+    if name not in LEARNED_POLICIES:
+        raise ValueError(f"unknown learned policy {name!r}")
+    settings = config.planner
+    if settings is None:
+        raise ValueError(f"policy {name!r} needs the planner settings (EvaluationConfig.planner)")
+    return MacaronsPlanner(settings.explorer, settings.models, planner_networks(settings),
+                           perfect_depth=name == "macarons_perfect_depth",
+                           max_frames=1 + config.steps * config.frames_per_step)
