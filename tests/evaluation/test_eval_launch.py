@@ -79,3 +79,14 @@ def test_bad_config_exits_before_work_naming_the_key(tmp_path):
     done = launch("scene=files", "scene.files=[/no/such/mesh.obj]", f"run_dir={tmp_path / 'y'}")
     assert done.returncode == 2
     assert "/no/such/mesh.obj" in done.stderr and "scene.files" in done.stderr
+
+
+def test_backprojection_variant_end_to_end_and_recomputed(tmp_path):
+    done = launch(SCENE, "policy=random", "evaluation.variant=backprojection",
+                  "evaluation.steps=4", f"run_dir={tmp_path}")
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = read_record(tmp_path / "trajectories" / "castle_0__random__start00.json")
+    assert record["coverage_protocol"]["variant"] == "backprojection"
+    assert len(record["coverage"]) == 5
+    recomputed = recompute_coverage(record, n_points=4000)
+    assert np.max(np.abs(recomputed - np.asarray(record["coverage"]))) < 0.04
