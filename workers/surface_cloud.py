@@ -141,11 +141,11 @@ class SurfaceCloud:
         taken = by_priority if limit is None else by_priority[:int(limit)]
         joined = rows[taken]
         np.add.at(self.cell_counts, cells[taken], 1)
-        # Points that were offered and found no room never will (cells only fill up);
-        # points outside the box never join.
+        # Points whose cell is now full never will join (cells only fill up); points
+        # outside the box never join; the others wait for the next offer.
         left = np.ones(len(rows), dtype=bool)
         left[taken] = False
-        left &= fits
+        left &= self.cell_counts[cells] < self.cell_capacity
         self.pending = np.sort(rows[left])
         self.filtered_rows = np.concatenate([self.filtered_rows, joined])
         return joined

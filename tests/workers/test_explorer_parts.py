@@ -146,3 +146,14 @@ def test_presets_and_margin_group_compose(preset, margin):
     margins = [carving_margin(config.margin, s, config.steps, 2.0) for s in range(config.steps)]
     assert np.all(np.diff(margins) >= -1e-12)
     assert 0 <= min(margins) and max(margins) <= 2.0 * config.margin.end_fraction + 1e-12
+
+
+def test_a_limited_offer_does_not_drop_points_that_still_fit():
+    cloud = SurfaceCloud(np.zeros(3), np.ones(3), cells=1, cell_capacity=100, epsilon=0.01,
+                         capacity=1000, seed=0)
+    cloud.add(np.random.default_rng(2).uniform(0, 1, (500, 3)), 0)
+    for _ in range(4):
+        cloud.offer(limit=20)
+    assert len(cloud.filtered_rows) == 80 and cloud.pending.size == 420
+    cloud.offer(limit=None)
+    assert len(cloud.filtered_rows) == 100 and cloud.pending.size == 0
