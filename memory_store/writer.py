@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import queue
+import threading
 from typing import Mapping
 
 import numpy as np
@@ -29,7 +31,7 @@ def _conform(spec: ArraySpec, value, shape: tuple[int, ...], what: str) -> np.nd
         if not np.can_cast(array.dtype, target, casting="same_kind"):
             raise RecordError(f"{what} '{spec.name}': dtype {array.dtype} cannot be stored as {target}")
         array = array.astype(target)
-    return np.ascontiguousarray(array)
+    return np.array(array, order="C", copy=True)
 
 
 def _write_all(writes: list[tuple[zarr.Array, object, np.ndarray]]) -> None:
@@ -56,9 +58,15 @@ class MemoryWriter:
     group). Opening one on a group that already holds trajectories continues the ring:
     the next trajectory id is one more than the newest stored, and trajectories that were
     cut off stay readable up to their last committed step.
+
+    background: do the writes (compression, I/O) in a thread, in call order, so the
+      explorer goes on while a step is stored; at most `queue_steps` calls wait. Records are
+      checked (and copied) in the caller, so a RecordError still comes at once; a storage
+      error comes from the next call, flush() or close(). Data of a step still reaches the
+      disk before its commit marker. Without it every call returns once stored.
     """
 
-    def __init__(self, store: MemoryStore, explorer_id: int):
+    def __init__(self, store: MemoryStore, explorer_id: int, background: bool = False, queue_steps: int = 2):
         if not isinstance(explorer_id, (int, np.integer)) or explorer_id < 0:
             raise ValueError(f"explorer_id must be an int >= 0, got {explorer_id!r}")
         self.store = store
@@ -77,6 +85,12 @@ class MemoryWriter:
             g: next(a.capacity for a in self.schema.of_kind("append") if a.append_group == g)
             for g in self.schema.append_groups
         }
+        self._background = background
+        self._error: BaseException | None = None
+        if background:
+            self._queue: queue.Queue = queue.Queue(maxsize=max(1, queue_steps))
+            self._thread = threading.Thread(target=self._run, name=f"memory-writer-{explorer_id}", daemon=True)
+            self._thread.start()
 
     # ---- state ----------------------------------------------------------------------------
     @property
@@ -90,6 +104,7 @@ class MemoryWriter:
 
     @property
     def committed_steps(self) -> int:
+        """Steps of the open trajectory accepted so far (stored, or queued in background mode)."""
         return 0 if self._slot is None else int(self._table[self._slot, layout.COMMITTED])
 
     @property
@@ -134,15 +149,20 @@ class MemoryWriter:
         row[layout.COMPLETE] = 0
         row[layout.BEGIN_WEIGHTS] = int(meta.weights_version)
         self._table[-1, layout.TOTAL_TRAJECTORIES] += 1
-        self._write_table()
+        invalidated = self._table.copy()
+        generation = int(row[layout.GENERATION])
         self._slot, self._trajectory = slot, trajectory
         self._ends[:] = 0
 
-        group = self._ensure_slot(slot)
-        group.attrs.update({"trajectory": trajectory, "generation": int(row[layout.GENERATION]), **attrs})
-        writes = [(self._arrays[name], Ellipsis, data) for name, data in slot_data.items()]
-        writes += [(self._arrays[name], 0, data) for name, data in frame_data.items()]
-        _write_all(writes)
+        def store_it():
+            self._write_table(invalidated)
+            group = self._ensure_slot(slot)
+            group.attrs.update({"trajectory": trajectory, "generation": generation, **attrs})
+            writes = [(self._arrays[name], Ellipsis, data) for name, data in slot_data.items()]
+            writes += [(self._arrays[name], 0, data) for name, data in frame_data.items()]
+            _write_all(writes)
+
+        self._submit(store_it)
         return trajectory
 
     def write_step(self, record: StepRecord) -> None:
@@ -184,32 +204,58 @@ class MemoryWriter:
         weights_version = int(record.weights_version)
 
         first = step * n + 1
-        writes = [(self._arrays[name], slice(first, first + n), data) for name, data in frames.items()]
-        writes += [(self._arrays[name], step, data) for name, data in rows.items()]
+        planned = [(name, slice(first, first + n), data) for name, data in frames.items()]
+        planned += [(name, step, data) for name, data in rows.items()]
         for s in schema.of_kind("append"):
             g = schema.append_groups.index(s.append_group)
             start = int(self._ends[g])
             if added[g]:
-                writes.append((self._arrays[s.name], slice(start, start + int(added[g])), appends[s.name]))
-        ends = self._ends + added
+                planned.append((s.name, slice(start, start + int(added[g])), appends[s.name]))
+        self._ends = self._ends + added
         step_row = np.concatenate([
-            np.array([self.explorer_id, self._trajectory, step, weights_version], dtype=np.int64), ends,
+            np.array([self.explorer_id, self._trajectory, step, weights_version], dtype=np.int64), self._ends,
         ])
-        writes.append((self._arrays[layout.STEPS], step, step_row))
-        _write_all(writes)
-        self._ends = ends
-        # The commit marker goes last: a reader that sees committed = step + 1 finds all of the above.
+        planned.append((layout.STEPS, step, step_row))
         self._table[self._slot, layout.COMMITTED] = step + 1
         self._table[-1, layout.TOTAL_STEPS] += 1
-        self._write_table()
+        committed = self._table.copy()
+
+        def store_it():
+            _write_all([(self._arrays[name], selection, data) for name, selection, data in planned])
+            # The commit marker goes last: a reader that sees committed = step + 1 finds all of the above.
+            self._write_table(committed)
+
+        self._submit(store_it)
 
     def end_trajectory(self) -> None:
         """Mark the open trajectory complete; the slot stays readable until the ring reuses it."""
         if self._slot is None:
             raise WriterStateError("end_trajectory without an open trajectory")
         self._table[self._slot, layout.COMPLETE] = 1
-        self._write_table()
+        completed = self._table.copy()
+        self._submit(lambda: self._write_table(completed))
         self._slot = self._trajectory = None
+
+    def flush(self) -> None:
+        """Return once everything accepted so far is stored (raises a background write's error)."""
+        if self._background:
+            self._queue.join()
+        self._raise_error()
+
+    def close(self) -> None:
+        """Flush, then stop the background thread (if any). The writer is unusable after."""
+        try:
+            self.flush()
+        finally:
+            if self._background and self._thread.is_alive():
+                self._queue.put(None)
+                self._thread.join()
+
+    def __enter__(self) -> "MemoryWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     # ---- internals ------------------------------------------------------------------------
     def _open_or_create_group(self) -> zarr.Group:
@@ -243,8 +289,34 @@ class MemoryWriter:
             )
         return table
 
-    def _write_table(self) -> None:
-        self._commit_array[...] = self._table
+    def _write_table(self, table: np.ndarray) -> None:
+        self._commit_array[...] = table
+
+    def _submit(self, store_it) -> None:
+        self._raise_error()
+        if not self._background:
+            store_it()
+            return
+        if not self._thread.is_alive():
+            raise WriterStateError(f"the background writer of explorer {self.explorer_id} was closed")
+        self._queue.put(store_it)
+
+    def _run(self) -> None:
+        while True:
+            store_it = self._queue.get()
+            try:
+                if store_it is None:
+                    return
+                if self._error is None:  # after a failure nothing more is written: no commit past a hole
+                    store_it()
+            except BaseException as err:
+                self._error = err
+            finally:
+                self._queue.task_done()
+
+    def _raise_error(self) -> None:
+        if self._error is not None:
+            raise self._error
 
     def _ensure_slot(self, slot: int) -> zarr.Group:
         """The slot's group with every array preallocated; arrays that do not fit are remade."""

@@ -20,13 +20,14 @@ TRAJECTORIES = 5  # > K: every writer reuses slots while the reader reads
 
 def _writer_main(url, explorer, trajectories, pause_s):
     store = MemoryStore.open(url, tiny.SCHEMA, tiny.SETTINGS)
-    writer = MemoryWriter(store, explorer)
+    writer = MemoryWriter(store, explorer, background=explorer % 2 == 1)  # both modes at once
     for _ in range(trajectories):
         trajectory = tiny.begin(writer, weights_version=explorer)
         for step in range(tiny.SETTINGS.steps_per_trajectory):
             writer.write_step(tiny.step_record(explorer, trajectory, step, weights_version=explorer))
             time.sleep(pause_s)
         writer.end_trajectory()
+    writer.close()
 
 
 def _assert_item_is_what_was_written(batch, i):
@@ -94,11 +95,11 @@ def _killable_writer(url, ready_path, steps_before_cut):
     trajectory = tiny.write_trajectory(writer, steps=steps_before_cut, end=False)
     real_write_table = writer._write_table
 
-    def hang_before_commit():
-        if writer.committed_steps == steps_before_cut + 1:
+    def hang_before_commit(table):
+        if table[writer.slot, 2] == steps_before_cut + 1:  # the commit of the cut step
             open(ready_path, "w").close()
             time.sleep(600)
-        real_write_table()
+        real_write_table(table)
 
     writer._write_table = hang_before_commit
     writer.write_step(tiny.step_record(0, trajectory, steps_before_cut))

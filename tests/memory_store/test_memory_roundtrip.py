@@ -19,9 +19,11 @@ def store(tmp_path):
     return MemoryStore.create(tmp_path / "memory.zarr", tiny.SCHEMA, tiny.SETTINGS)
 
 
-def test_every_array_kind_round_trips(store):
-    writer = MemoryWriter(store, explorer_id=7)
+@pytest.mark.parametrize("background", [False, True])
+def test_every_array_kind_round_trips(store, background):
+    writer = MemoryWriter(store, explorer_id=7, background=background)
     trajectory = tiny.write_trajectory(writer, weights_version=3)
+    writer.close()
     sampler = MemorySampler(store, KINDS, prefetch_depth=0)
     S, n = tiny.SETTINGS.steps_per_trajectory, tiny.SETTINGS.frames_per_step
     for step in range(S):
@@ -96,3 +98,31 @@ def test_writer_call_order_enforced(store):
     trajectory = tiny.write_trajectory(writer)
     with pytest.raises(WriterStateError):
         writer.write_step(tiny.step_record(1, trajectory, 0))
+
+
+def test_background_writer_copies_records_and_reports_storage_errors(store, monkeypatch):
+    import memory_store.writer as writer_module
+
+    writer = MemoryWriter(store, 0, background=True)
+    trajectory = tiny.begin(writer)
+    record = tiny.step_record(0, trajectory, 0)
+    expected = record.frames["rgb"].copy()
+    writer.write_step(record)
+    record.frames["rgb"][...] = 0  # the caller reuses its buffers at once
+    writer.flush()
+    assert np.array_equal(store.open_array("explorer_000/slot_00/rgb")[1:3], expected)
+
+    real = writer_module._write_all
+    def failing(writes):
+        if any(selection == 1 for _, selection, _ in writes):  # step 1's row writes
+            raise OSError("disk full")
+        real(writes)
+    monkeypatch.setattr(writer_module, "_write_all", failing)
+    writer.write_step(tiny.step_record(0, trajectory, 1))  # accepted, fails in the thread
+    with pytest.raises(OSError, match="disk full"):
+        writer.flush()
+    with pytest.raises(OSError, match="disk full"):
+        writer.write_step(tiny.step_record(0, trajectory, 2))
+    assert store.read_commit_table(0)[0, 2] == 1  # the failed step was never committed
+    with pytest.raises(OSError):
+        writer.close()
