@@ -26,6 +26,8 @@ class DepthSource(ABC):
 
     needs_sources: bool = True
     reads_ground_truth: bool = False
+    # Depths at or beyond this say nothing (normalised units); the sensor range also applies.
+    far_limit: float = float("inf")
 
     @abstractmethod
     def depth(self, frame: Frame, world_T_cam: np.ndarray, sources: list[tuple[torch.Tensor, np.ndarray]],
@@ -38,8 +40,13 @@ class NetworkDepth(DepthSource):
     """The depth network on the target and its last m sources (fewer at a trajectory's
     very first frames, at least one)."""
 
+    # The network's farthest planes are where sky and unmatched pixels end up (disparity
+    # near 0); trusting them would carve the sky into matter or grow walls in it.
+    FAR_FRACTION = 0.98
+
     def __init__(self, net: DepthNet):
         self.net = net
+        self.far_limit = self.FAR_FRACTION * net.cfg.d_max
 
     @torch.no_grad()
     def depth(self, frame, world_T_cam, sources, K, scale):

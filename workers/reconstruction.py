@@ -43,8 +43,10 @@ class Perceived:
     """One captured frame after perception.
 
     rgb: (H, W, 3) uint8; world_T_cam: (4, 4) normalised pose;
-    depth: (H, W) float32 normalised depth used (0 where none; None when the frame
-      had no depth, e.g. no source frame yet);
+    depth: (H, W) float32 normalised depth as predicted (None when the frame had no
+      depth, e.g. no source frame yet);
+    usable_depth: (H, W) float32 the depth trusted for carving and back-projection: 0 at
+      and beyond the sensor range and the depth source's far limit (sky);
     points: (M, 3) float32 back-projected, edge-filtered points within sensor range;
     gain: pseudo-GT coverage gain against S_t as it was before integration.
     """
@@ -52,6 +54,7 @@ class Perceived:
     rgb: np.ndarray
     world_T_cam: np.ndarray
     depth: np.ndarray | None
+    usable_depth: np.ndarray | None
     points: np.ndarray
     gain: int
 
@@ -99,8 +102,10 @@ class Reconstruction:
         depth = self.depth_source.depth(frame, world_T_cam, list(self.sources), self.K, self.scale)
         points = np.zeros((0, 3), dtype=np.float32)
         gain = 0
+        usable = None
         if depth is not None:
-            usable = np.where(depth <= self.config.sensor_range, depth, 0.0).astype(np.float32)
+            limit = min(self.config.sensor_range, self.depth_source.far_limit)
+            usable = np.where(depth < limit, depth, 0.0).astype(np.float32)
             depth_t = torch.from_numpy(usable)
             rgb = rgb_tensor(frame.rgb)
             mask = edge_filter_mask(depth_t[None], rgb[None])[0]
@@ -110,7 +115,8 @@ class Reconstruction:
             gain = self.surface.coverage_gain(points)
         if keep_as_source:
             self.sources.append((rgb_tensor(frame.rgb), world_T_cam))
-        return Perceived(rgb=frame.rgb, world_T_cam=world_T_cam, depth=depth, points=points, gain=gain)
+        return Perceived(rgb=frame.rgb, world_T_cam=world_T_cam, depth=depth, usable_depth=usable,
+                         points=points, gain=gain)
 
     def integrate(self, perceived: list[Perceived]) -> tuple[int, int]:
         """Add the frames' points to S_t, carve the proxies and update their histories
@@ -120,8 +126,8 @@ class Reconstruction:
         for item in perceived:
             self.surface.add(item.points, self.frames_seen)
             self.frames_seen += 1
-            if item.depth is not None:
-                depths.append(item.depth)
+            if item.usable_depth is not None:
+                depths.append(item.usable_depth)
                 poses.append(item.world_T_cam)
         cfg = self.config
         self.proxies.integrate(depths, poses, self.K, cfg.sensor_range, cfg.carving_tolerance,

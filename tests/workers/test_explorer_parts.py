@@ -157,3 +157,30 @@ def test_a_limited_offer_does_not_drop_points_that_still_fit():
     assert len(cloud.filtered_rows) == 80 and cloud.pending.size == 420
     cloud.offer(limit=None)
     assert len(cloud.filtered_rows) == 100 and cloud.pending.size == 0
+
+
+class ConstantDepth:
+    """A depth source seeing the same depth everywhere (a stand-in for sky at the far plane)."""
+
+    needs_sources = False
+    reads_ground_truth = False
+
+    def __init__(self, value, far_limit):
+        self.value, self.far_limit = value, far_limit
+
+    def depth(self, frame, world_T_cam, sources, K, scale):
+        return np.full(frame.rgb.shape[:2], self.value, dtype=np.float32)
+
+
+@pytest.mark.parametrize("value, expect_points", [(0.99, False), (0.3, True)])
+def test_far_plane_depth_says_nothing(value, expect_points):
+    from workers.reconstruction import Reconstruction
+
+    scene = castle()
+    models = models_config()
+    recon = Reconstruction(scene.box, scene.K, scene.height, scene.width, explorer_config(proxies=3000),
+                           models, Networks.fresh(models, 0), ConstantDepth(value, 0.98), seed=0)
+    seen = recon.perceive(scene.render_pose(int(scene.start_poses[0])))
+    recon.integrate([seen])
+    assert (len(seen.points) > 0) == expect_points
+    assert (recon.proxies.n_in_view.sum() > 0) == expect_points
