@@ -64,6 +64,14 @@ class Explorer:
         self.depth_mode = depth
         self.weights_version = int(weights_version)
 
+    def load_weights(self, state_dicts: dict, version: int) -> None:
+        """New weights (depth, occupancy, coverage state dicts) from the learner; they apply
+        in the next run(), whose records carry `version` as weights_version."""
+        for name in ("depth", "occupancy", "coverage"):
+            getattr(self.networks, name).load_state_dict(state_dicts[name])
+        self.networks.eval()
+        self.weights_version = int(version)
+
     def depth_source(self) -> DepthSource:
         return GroundTruthDepth() if self.depth_mode == "ground_truth" else NetworkDepth(self.networks.depth)
 
@@ -137,11 +145,11 @@ class Explorer:
             margin = carving_margin(cfg.margin, step, cfg.steps, recon.box_longest_side)
             query_index = self._supervised_queries(recon, recon.surface.points[inputs_surface:recon.surface.count],
                                                    margin, rng)
-            occupied, _ = recon.proxies.pseudo_occupancy(cfg.carving_threshold)
+            occupied, known = recon.proxies.pseudo_occupancy(cfg.carving_threshold)
             recon.refill(everything=(step + 1) % cfg.refill_every == 0)
             record = self._record(
                 trajectory, step, recon, perceived, current, pose, target, margin, inputs_surface,
-                inputs_filtered, occupancy, history_packed, query_index, occupied,
+                inputs_filtered, occupancy, history_packed, query_index, occupied, known,
                 written_surface, written_filtered)
             written_surface = recon.surface.count
             written_filtered = len(recon.surface.filtered_rows)
@@ -171,7 +179,7 @@ class Explorer:
 
     def _record(self, trajectory, step, recon, perceived, current, pose, target, margin,
                 inputs_surface, inputs_filtered, occupancy, history_packed, query_index, occupied,
-                written_surface, written_filtered) -> StepRecord:
+                known, written_surface, written_filtered) -> StepRecord:
         cfg = self.config
         height, width = recon.height, recon.width
         q = cfg.occupancy_queries
@@ -196,6 +204,7 @@ class Explorer:
             query_index=padded_index,
             query_count=np.array([len(query_index)], dtype=np.int64),
             query_occupancy=targets,
+            proxy_carving=(known.astype(np.uint8) + occupied.astype(np.uint8)),
             coverage_world_T_cam=np.concatenate([current[None], np.stack([p.world_T_cam for p in perceived])]
                                                 ).astype(np.float32),
             coverage_target=np.array([0.0] + [p.gain for p in perceived], dtype=np.float32),

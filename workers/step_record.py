@@ -45,6 +45,9 @@ class StepRecord:
     proxy_history: (P, B) uint8 packed camera histories at the step's start.
     query_index: (Q,) int32 supervised proxies (-1 padding); query_count: (1,) int64.
     query_occupancy: (Q,) uint8 pseudo-GT occupancy after carving with the step's frames.
+    proxy_carving: (P,) uint8 carved state of every proxy after the step (0 never seen,
+      1 empty, 2 occupied): the newest committed step updates the targets of queries
+      stored by earlier steps (paper: "update the value of points already stored").
     coverage_world_T_cam: (n + 1, 4, 4) float32; coverage_target: (n + 1,) float32.
     surface_xyz: (k, 3) float32 new S_t rows; surface_frame: (k,) int32 frame of each row.
     filtered_row: (j,) int32 S_t rows that joined S'_t during this step.
@@ -67,6 +70,7 @@ class StepRecord:
     query_index: np.ndarray
     query_count: np.ndarray
     query_occupancy: np.ndarray
+    proxy_carving: np.ndarray
     coverage_world_T_cam: np.ndarray
     coverage_target: np.ndarray
     surface_xyz: np.ndarray
@@ -98,7 +102,7 @@ ID_FIELDS = ("explorer_id", "trajectory", "step", "weights_version")
 FRAME_FIELDS = ("rgb", "depth", "world_T_cam")
 ROW_FIELDS = ("view_world_T_cam", "pose_index", "margin", "inputs_surface_rows",
               "inputs_filtered_rows", "proxy_occupancy", "proxy_history", "query_index",
-              "query_count", "query_occupancy", "coverage_world_T_cam", "coverage_target")
+              "query_count", "query_occupancy", "proxy_carving", "coverage_world_T_cam", "coverage_target")
 APPEND_FIELDS = ("surface_xyz", "surface_frame", "filtered_row")
 
 
@@ -150,6 +154,7 @@ def macarons_schema(height: int, width: int, frames_per_step: int, proxies: int,
         ArraySpec("query_index", "step", (occupancy_queries,), "int32"),
         ArraySpec("query_count", "step", (1,), "int64"),
         ArraySpec("query_occupancy", "step", (occupancy_queries,), "uint8", bits),
+        ArraySpec("proxy_carving", "step", (proxies,), "uint8", bits),
         ArraySpec("coverage_world_T_cam", "step", (n + 1, 4, 4), "float32"),
         ArraySpec("coverage_target", "step", (n + 1,), "float32"),
         ArraySpec("surface_xyz", "append", (3,), "float32", capacity=surface_capacity,

@@ -3,6 +3,7 @@
 from dataclasses import fields
 
 import numpy as np
+import torch
 import pytest
 
 from memory_store import MemoryStore, MemoryWriter
@@ -104,3 +105,25 @@ def _meta(writer, good, result):
     from memory_store.records import TrajectoryMeta
     return (TrajectoryMeta(writer.explorer_id, "castle", 0, 0), result.start.slot_arrays(),
             result.start.frame0())
+
+
+def test_carving_state_agrees_with_the_query_targets(written):
+    _, result, _, _ = written
+    occupied, known = result.reconstruction.proxies.pseudo_occupancy(0.95)
+    last = result.records[-1]
+    np.testing.assert_array_equal(last.proxy_carving, known.astype(np.uint8) + occupied)
+    for record in result.records:
+        index = record.query_index[:record.query_count[0]]
+        np.testing.assert_array_equal(record.proxy_carving[index], 1 + record.query_occupancy[:len(index)])
+
+
+def test_new_weights_reach_the_next_trajectory():
+    scene = castle()
+    models = models_config()
+    explorer = Explorer(explorer_config(steps=1, proxies=300), models, Networks.fresh(models, 0))
+    newer = Networks.fresh(models, 9).state_dicts()
+    explorer.load_weights(newer, version=12)
+    result = explorer.run(scene, int(scene.start_poses[0]), seed=0)
+    assert result.records[0].weights_version == 12
+    for name, tensor in newer["occupancy"].items():
+        assert torch.equal(explorer.networks.occupancy.state_dict()[name], tensor)
