@@ -157,6 +157,23 @@ def write_trajectory(store, content, explorer, records):
     writer.end_trajectory()
 
 
+def explorer_wait(store, content, records, background: bool, explorer_ms: float) -> tuple[float, float]:
+    """(median ms the explorer waits in write_step, total s) with explorer work between steps."""
+    writer = MemoryWriter(store, 0, background=background)
+    start = time.perf_counter()
+    trajectory = writer.begin_trajectory(TrajectoryMeta(0, "castle_0", 0, 0), {"proxy_points": content.proxies},
+                                         content.frame(0))
+    waits = []
+    for record in records:
+        time.sleep(explorer_ms / 1e3)  # depth prediction, planning, rendering: GIL released in torch / embree
+        t0 = time.perf_counter()
+        writer.write_step(StepRecord(**{**record.__dict__, "explorer_id": 0, "trajectory": trajectory}))
+        waits.append(1e3 * (time.perf_counter() - t0))
+    writer.end_trajectory()
+    writer.close()
+    return float(np.median(waits)), time.perf_counter() - start
+
+
 def numpy_save(directory: Path, content, records):
     directory.mkdir(parents=True, exist_ok=True)
     np.save(directory / "proxy_points.npy", content.proxies)
@@ -211,6 +228,14 @@ def bench_write(args, workdir: Path):
               f" | +os.sync {durable[which]:6.2f} s {raw / 1e6 / durable[which]:7.1f} MB/s ratio "
               f"{durable['numpy'] / durable[which]:.2f} | stored {stored / 1e6:6.1f} MB")
     print("  (MB/s of the uncompressed arrays; ratio = numpy time / this time; target ratio >= 0.5)")
+
+    steps = records[:args.wait_steps]
+    print(f"\nexplorer-visible cost of write_step, codecs 'compact', {len(steps)} steps with "
+          f"{args.explorer_ms:.0f} ms of explorer work between them:")
+    for background in (False, True):
+        store = MemoryStore.create(workdir / f"wait_{background}" / "memory.zarr", schema, settings)
+        wait, total = explorer_wait(store, content, steps, background, args.explorer_ms)
+        print(f"  background={str(background):5s}  median wait {wait:7.1f} ms/step  (whole run {total:5.1f} s)")
 
     slot = workdir / "zarr_compact_0" / "memory.zarr" / "explorer_000" / "slot_00"
     print("\nbytes per trajectory at the paper preset, codecs 'compact' (apparent / allocated on disk):")
@@ -282,6 +307,8 @@ def main(argv=None):
     parser.add_argument("--explorers", type=int, default=2)
     parser.add_argument("--sample-batches", type=int, default=40)
     parser.add_argument("--learner-ms", type=float, default=50.0)
+    parser.add_argument("--explorer-ms", type=float, default=400.0, help="explorer work per step (background test)")
+    parser.add_argument("--wait-steps", type=int, default=20)
     parser.add_argument("--dir", default=None, help="work folder (default: a temporary one, removed after)")
     parser.add_argument("--skip-write", action="store_true")
     args = parser.parse_args(argv)
