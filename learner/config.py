@@ -1,0 +1,210 @@
+"""Typed, validated configuration of the learner (`learner:` section, `replay:` group, `budget`).
+
+Built once in launch.py from plain dicts; nothing here reads Hydra.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from conf_errors import ConfigError
+
+NETWORKS = ("depth", "occupancy", "coverage")
+
+
+def _mapping(value, key: str) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ConfigError(key, f"must be a mapping, got {value!r}")
+    return dict(value)
+
+
+def _unknown(d: Mapping, known, key: str) -> None:
+    extra = sorted(set(d) - set(known))
+    if extra:
+        raise ConfigError(f"{key}.{extra[0]}", f"unknown key (known: {sorted(known)})")
+
+
+def _int(d: Mapping, key: str, section: str, default, minimum: int) -> int:
+    value = d.get(key, default)
+    full = f"{section}.{key}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+        raise ConfigError(full, f"must be an integer, got {value!r}")
+    if value < minimum:
+        raise ConfigError(full, f"must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def _float(d: Mapping, key: str, section: str, default, low: float = 0.0, high: float | None = None,
+           open_low: bool = False) -> float:
+    value = d.get(key, default)
+    full = f"{section}.{key}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(full, f"must be a finite number, got {value!r}")
+    if value < low or (open_low and value == low):
+        raise ConfigError(full, f"must be {'>' if open_low else '>='} {low}, got {value}")
+    if high is not None and value > high:
+        raise ConfigError(full, f"must be <= {high}, got {value}")
+    return float(value)
+
+
+def _per_network(d, section: str, default: Mapping, parse) -> dict:
+    d = _mapping(d, section)
+    _unknown(d, NETWORKS, section)
+    return {name: parse(d, name, section, default[name]) for name in NETWORKS}
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Memory-replay updates per inserted NBV step, per network (paper: 5 / 1 / 1).
+
+    A count of 0 freezes that network; all 0: frozen weights, explorers never wait.
+    """
+
+    depth: int = 5
+    occupancy: int = 1
+    coverage: int = 1
+
+    @classmethod
+    def from_dict(cls, d) -> "ReplayConfig":
+        d = _mapping(d, "replay")
+        _unknown(d, NETWORKS, "replay")
+        return cls(**{n: _int(d, n, "replay", getattr(cls, n), 0) for n in NETWORKS})
+
+    def ratio(self, name: str) -> int:
+        return int(getattr(self, name))
+
+    @property
+    def frozen(self) -> bool:
+        return all(self.ratio(n) == 0 for n in NETWORKS)
+
+
+@dataclass(frozen=True)
+class AugmentationConfig:
+    """Colour jitter ranges (brightness, contrast, saturation +-; hue +- in turns) and the
+    probability of mirroring a replayed item (image flip + consistent scene mirror)."""
+
+    brightness: float = 0.2
+    contrast: float = 0.2
+    saturation: float = 0.2
+    hue: float = 0.1
+    mirror_probability: float = 0.5
+
+    @classmethod
+    def from_dict(cls, d) -> "AugmentationConfig":
+        section = "learner.augmentation"
+        d = _mapping(d, section)
+        _unknown(d, ("brightness", "contrast", "saturation", "hue", "mirror_probability"), section)
+        return cls(brightness=_float(d, "brightness", section, 0.2, 0, 1),
+                   contrast=_float(d, "contrast", section, 0.2, 0, 1),
+                   saturation=_float(d, "saturation", section, 0.2, 0, 1),
+                   hue=_float(d, "hue", section, 0.1, 0, 0.5),
+                   mirror_probability=_float(d, "mirror_probability", section, 0.5, 0, 1))
+
+
+@dataclass(frozen=True)
+class InitialisationConfig:
+    """The appendix's short initialisation on procedurally generated cube meshes with
+    perfect occupancy and coverage targets (0 iterations: skipped)."""
+
+    iterations: int = 100
+    cubes: int = 4
+    surface_points: int = 2000
+    proxies: int = 2000
+    cameras: int = 4
+
+    @classmethod
+    def from_dict(cls, d) -> "InitialisationConfig":
+        section = "learner.initialisation"
+        d = _mapping(d, section)
+        _unknown(d, ("iterations", "cubes", "surface_points", "proxies", "cameras"), section)
+        return cls(iterations=_int(d, "iterations", section, 100, 0),
+                   cubes=_int(d, "cubes", section, 4, 1),
+                   surface_points=_int(d, "surface_points", section, 2000, 16),
+                   proxies=_int(d, "proxies", section, 2000, 16),
+                   cameras=_int(d, "cameras", section, 4, 2))
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """The learner.
+
+    replay: updates per insert per network (`replay:` group).
+    lr, batch: per network (AdamW learning rate; items per update: depth frames, steps).
+    weight_decay: AdamW's; warmup_steps: linear warm-up of each network's lr (paper 200).
+    tolerance: inserts the learner may lag behind its replay target before explorers wait.
+    publish_every: updates (all networks together) between two weights versions.
+    checkpoint_every: updates between two checkpoints (also one at shutdown).
+    wait_s: how long the learner sleeps when it is ahead of the data.
+    """
+
+    replay: ReplayConfig
+    lr: Mapping[str, float]
+    batch: Mapping[str, int]
+    weight_decay: float
+    warmup_steps: int
+    tolerance: float
+    publish_every: int
+    checkpoint_every: int
+    augmentation: AugmentationConfig
+    initialisation: InitialisationConfig
+    wait_s: float = 0.05
+
+    @classmethod
+    def from_dict(cls, d, replay=None) -> "LearnerConfig":
+        section = "learner"
+        d = _mapping(d, section)
+        _unknown(d, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
+                     "checkpoint_every", "augmentation", "initialisation", "wait_s"), section)
+        lr = _per_network(d.get("lr"), "learner.lr", {"depth": 1e-4, "occupancy": 1e-4, "coverage": 1e-4},
+                          lambda m, k, s, v: _float(m, k, s, v, 0, open_low=True))
+        batch = _per_network(d.get("batch"), "learner.batch", {"depth": 4, "occupancy": 1, "coverage": 1},
+                             lambda m, k, s, v: _int(m, k, s, v, 1))
+        return cls(replay=ReplayConfig.from_dict(replay), lr=lr, batch=batch,
+                   weight_decay=_float(d, "weight_decay", section, 0.01),
+                   warmup_steps=_int(d, "warmup_steps", section, 200, 0),
+                   tolerance=_float(d, "tolerance", section, 2.0, 0, open_low=True),
+                   publish_every=_int(d, "publish_every", section, 10, 1),
+                   checkpoint_every=_int(d, "checkpoint_every", section, 100, 1),
+                   augmentation=AugmentationConfig.from_dict(d.get("augmentation")),
+                   initialisation=InitialisationConfig.from_dict(d.get("initialisation")),
+                   wait_s=_float(d, "wait_s", section, 0.05, 0, open_low=True))
+
+    @classmethod
+    def from_cfg(cls, cfg: Any) -> "LearnerConfig":
+        """From the composed config (dict or DictConfig with `learner` and `replay`)."""
+        return cls.from_dict(_plain(cfg.get("learner")), _plain(cfg.get("replay")))
+
+
+@dataclass(frozen=True)
+class BudgetConfig:
+    """When a training run stops by itself: after `trajectories` per explorer or after
+    `minutes`, whichever comes first; both None (`budget: null`): when stopped."""
+
+    trajectories: int | None = None
+    minutes: float | None = None
+
+    @classmethod
+    def from_dict(cls, d) -> "BudgetConfig":
+        if d is None:
+            return cls()
+        d = _mapping(d, "budget")
+        _unknown(d, ("trajectories", "minutes"), "budget")
+        trajectories = None if d.get("trajectories") is None else _int(d, "trajectories", "budget", 1, 1)
+        minutes = None if d.get("minutes") is None else _float(d, "minutes", "budget", 1, 0, open_low=True)
+        return cls(trajectories, minutes)
+
+    @property
+    def unbounded(self) -> bool:
+        return self.trajectories is None and self.minutes is None
+
+
+def _plain(node):
+    if node is None or isinstance(node, (dict, list, int, float, str)):
+        return node
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
