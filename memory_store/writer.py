@@ -295,7 +295,13 @@ class MemoryWriter:
     def _submit(self, store_it) -> None:
         self._raise_error()
         if not self._background:
-            store_it()
+            try:
+                store_it()
+            except BaseException as err:
+                # The bookkeeping ran ahead of the disk: refuse further writes rather than
+                # commit a later step over a hole. A new writer resumes from what is stored.
+                self._error = err
+                raise
             return
         if not self._thread.is_alive():
             raise WriterStateError(f"the background writer of explorer {self.explorer_id} was closed")

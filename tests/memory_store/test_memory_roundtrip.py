@@ -100,6 +100,24 @@ def test_writer_call_order_enforced(store):
         writer.write_step(tiny.step_record(1, trajectory, 0))
 
 
+def test_a_failed_store_stops_the_writer_and_a_new_one_resumes(store, monkeypatch):
+    import memory_store.writer as writer_module
+
+    writer = MemoryWriter(store, 0)
+    trajectory = tiny.begin(writer)
+    writer.write_step(tiny.step_record(0, trajectory, 0))
+    real = writer_module._write_all
+    monkeypatch.setattr(writer_module, "_write_all", lambda writes: (_ for _ in ()).throw(OSError("disk full")))
+    with pytest.raises(OSError):
+        writer.write_step(tiny.step_record(0, trajectory, 1))
+    monkeypatch.setattr(writer_module, "_write_all", real)
+    with pytest.raises(OSError):  # no step 2 committed over the missing step 1
+        writer.write_step(tiny.step_record(0, trajectory, 1))
+    assert store.read_commit_table(0)[0, 2] == 1
+    resumed = MemoryWriter(store, 0)
+    assert tiny.write_trajectory(resumed) == trajectory + 1
+
+
 def test_background_writer_copies_records_and_reports_storage_errors(store, monkeypatch):
     import memory_store.writer as writer_module
 
