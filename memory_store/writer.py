@@ -124,6 +124,7 @@ class MemoryWriter:
         frame0: name -> row_shape for every array of kind "frame" (the start frame).
         An open trajectory that was not ended stays as it is (cut, readable up to its commits).
         """
+        self._raise_error()
         if meta.explorer_id != self.explorer_id:
             raise RecordError(f"trajectory meta of explorer {meta.explorer_id} given to the writer of explorer {self.explorer_id}")
         try:
@@ -167,6 +168,7 @@ class MemoryWriter:
 
     def write_step(self, record: StepRecord) -> None:
         """Write one step's data, then its commit marker. A bad record writes nothing."""
+        self._raise_error()
         if self._slot is None:
             raise WriterStateError("write_step before begin_trajectory (or after end_trajectory)")
         step = self.committed_steps
@@ -229,6 +231,7 @@ class MemoryWriter:
 
     def end_trajectory(self) -> None:
         """Mark the open trajectory complete; the slot stays readable until the ring reuses it."""
+        self._raise_error()
         if self._slot is None:
             raise WriterStateError("end_trajectory without an open trajectory")
         self._table[self._slot, layout.COMPLETE] = 1
