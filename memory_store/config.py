@@ -37,6 +37,7 @@ class MemoryConfig:
     prefetch_depth: batches the sampler builds ahead per (kind, batch size); 0: none.
     batch_timeout_s: bound on one sample() call.
     cache_slots: slots whose constant data (proxy points, step tables) the sampler caches.
+    background_writer: explorers store steps from a thread of theirs (MemoryWriter background).
     """
 
     slots_per_explorer: int = 10
@@ -45,14 +46,19 @@ class MemoryConfig:
     batch_timeout_s: float = 30.0
     cache_slots: int = 64
     url: str | None = None
+    background_writer: bool = True
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> "MemoryConfig":
         d = dict(d or {})
-        known = {"url", "slots_per_explorer", "compressor", "prefetch_depth", "batch_timeout_s", "cache_slots"}
+        known = {"url", "slots_per_explorer", "compressor", "prefetch_depth", "batch_timeout_s", "cache_slots",
+                 "background_writer"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ConfigError(f"{_SECTION}.{unknown[0]}", f"unknown key (known: {sorted(known)})")
+        background = d.get("background_writer", True)
+        if not isinstance(background, bool):
+            raise ConfigError(f"{_SECTION}.background_writer", f"must be true or false, got {background!r}")
         url = d.get("url")
         if url is not None and (not isinstance(url, str) or not url):
             raise ConfigError(f"{_SECTION}.url", f"must be a non-empty string or null, got {url!r}")
@@ -63,6 +69,7 @@ class MemoryConfig:
             batch_timeout_s=_float(d, "batch_timeout_s", 30.0),
             cache_slots=_int(d, "cache_slots", 1, 64),
             url=url,
+            background_writer=background,
         )
 
     @classmethod

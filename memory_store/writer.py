@@ -92,6 +92,11 @@ class MemoryWriter:
             self._thread = threading.Thread(target=self._run, name=f"memory-writer-{explorer_id}", daemon=True)
             self._thread.start()
 
+    @classmethod
+    def from_config(cls, store: MemoryStore, explorer_id: int, config) -> "MemoryWriter":
+        """From a memory_store.config.MemoryConfig."""
+        return cls(store, explorer_id, background=config.background_writer)
+
     # ---- state ----------------------------------------------------------------------------
     @property
     def trajectory(self) -> int | None:

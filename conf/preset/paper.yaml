@@ -75,6 +75,7 @@ memory:
   compressor: {name: blosc-zstd, level: 3, shuffle: shuffle}
   prefetch_depth: 2
   batch_timeout_s: 30.0
+  background_writer: true
   cache_slots: 64
 
 # workers room (explorer): trajectory loop and self-supervision (REFERENCE.md numbers). Lengths

@@ -75,6 +75,7 @@ memory:
   compressor: {name: blosc-zstd, level: 3, shuffle: shuffle}
   prefetch_depth: 2
   batch_timeout_s: 10.0
+  background_writer: true
   cache_slots: 8
 
 # workers room (explorer): trajectory loop and self-supervision. Lengths are fractions of the

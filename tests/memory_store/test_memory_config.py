@@ -17,7 +17,7 @@ def test_presets_build(preset, slots):
     config = MemoryConfig.from_cfg({"memory": section})
     assert config.slots_per_explorer == slots
     assert config.codec == Codec(compressor="blosc-zstd", level=3, shuffle="shuffle")
-    assert config.url is None and config.prefetch_depth == 2
+    assert config.url is None and config.prefetch_depth == 2 and config.background_writer is True
 
 
 def test_from_omegaconf_node():
@@ -39,6 +39,7 @@ def test_from_omegaconf_node():
     ({"compressor": {"nme": "zstd"}}, "memory.compressor.nme"),
     ({"slots": 3}, "memory.slots"),
     ({"url": ""}, "memory.url"),
+    ({"background_writer": "yes"}, "memory.background_writer"),
 ])
 def test_bad_values_name_the_key(section, key):
     with pytest.raises(ConfigError) as info:
