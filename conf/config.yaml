@@ -5,6 +5,7 @@ defaults:
   - scene: procedural
   - margin: arctan
   - task: train
+  - replay: paper
   - _self_
 
 workers: 1
@@ -12,6 +13,15 @@ seed: 0
 # null: Hydra's output folder for this job (HydraConfig runtime.output_dir).
 run_dir: null
 resume: null
+# When a training run stops by itself: trajectories per explorer and/or minutes (first reached);
+# `budget=null` runs until stopped (Ctrl-C: clean stop with a final checkpoint).
+budget:
+  trajectories: 1
+  minutes: 45
+# Ray: address null starts a local Ray with num_cpus (null: all cores); `ray.address=auto` joins a cluster.
+ray:
+  address: null
+  num_cpus: null
 
 hydra:
   job:

@@ -108,24 +108,27 @@ class AugmentationConfig:
 @dataclass(frozen=True)
 class InitialisationConfig:
     """The appendix's short initialisation on procedurally generated cube meshes with
-    perfect occupancy and coverage targets (0 iterations: skipped)."""
+    perfect occupancy and coverage targets (0 iterations: skipped), with its own AdamW
+    at learning rate `lr` (the replay optimisers start fresh after it)."""
 
     iterations: int = 100
     cubes: int = 4
     surface_points: int = 2000
     proxies: int = 2000
     cameras: int = 4
+    lr: float = 1e-3
 
     @classmethod
     def from_dict(cls, d) -> "InitialisationConfig":
         section = "learner.initialisation"
         d = _mapping(d, section)
-        _unknown(d, ("iterations", "cubes", "surface_points", "proxies", "cameras"), section)
+        _unknown(d, ("iterations", "cubes", "surface_points", "proxies", "cameras", "lr"), section)
         return cls(iterations=_int(d, "iterations", section, 100, 0),
                    cubes=_int(d, "cubes", section, 4, 1),
                    surface_points=_int(d, "surface_points", section, 2000, 16),
                    proxies=_int(d, "proxies", section, 2000, 16),
-                   cameras=_int(d, "cameras", section, 4, 2))
+                   cameras=_int(d, "cameras", section, 4, 2),
+                   lr=_float(d, "lr", section, 1e-3, 0, open_low=True))
 
 
 @dataclass(frozen=True)

@@ -98,3 +98,16 @@ explorer:
   occupancy_queries: 2048
   surface_capacity: 0
   seed: 0
+
+# learner room: memory replay (counts per inserted step: the `replay:` group), AdamW with linear
+# warm-up per network, augmentation, the cube initialisation, weights versions and checkpoints.
+learner:
+  lr: {depth: 1.0e-4, occupancy: 1.0e-4, coverage: 1.0e-4}
+  batch: {depth: 2, occupancy: 1, coverage: 1}
+  weight_decay: 0.01
+  warmup_steps: 200
+  tolerance: 4
+  publish_every: 10
+  checkpoint_every: 200
+  augmentation: {brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.1, mirror_probability: 0.5}
+  initialisation: {iterations: 50, cubes: 4, surface_points: 2000, proxies: 2000, cameras: 4, lr: 1.0e-3}

@@ -98,3 +98,16 @@ explorer:
   occupancy_queries: 4096
   surface_capacity: 0
   seed: 0
+
+# learner room (REFERENCE): AdamW, depth lr 1e-4, occupancy/coverage 1e-4 (no pretraining),
+# 200 warm-up steps, depth batch 4 frames; replay counts per inserted step: the `replay:` group.
+learner:
+  lr: {depth: 1.0e-4, occupancy: 1.0e-4, coverage: 1.0e-4}
+  batch: {depth: 4, occupancy: 1, coverage: 1}
+  weight_decay: 0.01
+  warmup_steps: 200
+  tolerance: 10
+  publish_every: 10
+  checkpoint_every: 500
+  augmentation: {brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.1, mirror_probability: 0.5}
+  initialisation: {iterations: 300, cubes: 4, surface_points: 10000, proxies: 10000, cameras: 8, lr: 1.0e-3}

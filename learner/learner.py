@@ -1,0 +1,202 @@
+"""The learner: memory-replay updates of the three networks, rate-limited against inserts,
+with versioned weights and atomic checkpoints. Plain class, no Ray (learner/actor.py wraps it).
+"""
+
+from __future__ import annotations
+
+import copy
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from learner.checkpoint import LATEST, load_checkpoint, save_checkpoint
+from learner.config import NETWORKS, LearnerConfig
+from learner.initialisation import cube_histories, cube_scene
+from learner.rate_limiter import SamplesPerInsert
+from learner.replay import LOSSES, ReplaySettings, sampling_kinds
+from learner.schedule import make_optimiser
+from models.camera_history import encode_history
+from models.candidate_gains import candidate_gains
+from models.coverage_net import coverage_loss
+from workers.networks import Networks
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    """network: which one was updated; update: its update count after it; loss: the
+    replay loss (None when the batch had nothing to supervise); seconds: wall time."""
+
+    network: str
+    update: int
+    loss: float | None
+    seconds: float
+
+
+class Learner:
+    """Replays the memory to train depth, occupancy and coverage networks.
+
+    sampler: a memory_store.MemorySampler with the kinds of learner.replay.sampling_kinds
+    (None: no memory, e.g. initialisation only). checkpoint_dir: where checkpoints go
+    (None: never written). on_update(result, learner): called after every update.
+    """
+
+    def __init__(self, config: LearnerConfig, settings: ReplaySettings, sampler=None, seed: int = 0,
+                 checkpoint_dir: str | Path | None = None, on_update=None):
+        self.config = config
+        self.settings = settings
+        self.sampler = sampler
+        self.seed = int(seed)
+        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        self.on_update = on_update
+        self.networks = Networks.fresh(settings.models, seed)
+        for name in NETWORKS:
+            getattr(self.networks, name).train()
+        self.optimisers, self.schedulers = {}, {}
+        for name in NETWORKS:
+            self.optimisers[name], self.schedulers[name] = make_optimiser(
+                getattr(self.networks, name), config.lr[name], config.weight_decay, config.warmup_steps)
+        self.limiter = SamplesPerInsert({n: config.replay.ratio(n) for n in NETWORKS}, config.tolerance)
+        self.updates = {name: 0 for name in NETWORKS}
+        self.last_loss = {name: None for name in NETWORKS}
+        self.version = 0
+        self.initialised = False
+        self.generator = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, 7]).generate_state(1)[0]))
+        self.rng = np.random.default_rng([self.seed, 11])
+
+    # ---- counters ---------------------------------------------------------------------------
+    @property
+    def total_updates(self) -> int:
+        return int(sum(self.updates.values()))
+
+    # ---- initialisation ---------------------------------------------------------------------
+    def initialise(self) -> list[tuple[float, float]]:
+        """The appendix's initialisation: config.initialisation.iterations of one occupancy and
+        one coverage update on a fresh cube scene with perfect data. Returns the (occupancy,
+        coverage) losses. Not counted as replay updates; done once per run."""
+        init = self.config.initialisation
+        settings, history_cfg = self.settings, self.settings.models.history
+        K = np.asarray(settings.K, dtype=np.float64)
+        losses = []
+        optimisers = {name: torch.optim.AdamW(getattr(self.networks, name).parameters(), lr=init.lr,
+                                              weight_decay=self.config.weight_decay)
+                      for name in ("occupancy", "coverage")}
+        for _ in range(init.iterations):
+            scene = cube_scene(init, K, settings.height, settings.width, settings.sensor_range, self.rng)
+            history = cube_histories(scene, history_cfg.elevation_bins, history_cfg.azimuth_bins)
+            cam_T_world = np.linalg.inv(scene.world_T_cam[0])
+            rotation = torch.from_numpy(cam_T_world[:3, :3].astype(np.float32))
+            translation = torch.from_numpy(cam_T_world[:3, 3].astype(np.float32))
+            features = encode_history(history, rotation, history_cfg.sh_degrees, history_cfg.elevation_bins,
+                                      history_cfg.azimuth_bins)
+            proxies = torch.from_numpy(scene.proxies.astype(np.float32)) @ rotation.T + translation
+            surface = torch.from_numpy(scene.surface.astype(np.float32)) @ rotation.T + translation
+            target = torch.from_numpy(scene.occupied.astype(np.float32))
+            predicted = self.networks.occupancy(proxies[None], surface[None], torch.tensor([len(surface)]),
+                                                features[None])[0]
+            occupancy_loss = torch.mean((predicted - target) ** 2)
+            _minimise(optimisers["occupancy"], occupancy_loss)
+            view_T_cameras = torch.from_numpy((cam_T_world @ scene.world_T_cam).astype(np.float32))
+            gains = candidate_gains(self.networks.coverage, proxies, target, features, view_T_cameras,
+                                    torch.from_numpy(K.astype(np.float32)), settings.height, settings.width,
+                                    self.generator, max_depth=settings.sensor_range).gains
+            cover = coverage_loss(gains[None], torch.from_numpy(scene.coverage_target)[None])
+            _minimise(optimisers["coverage"], cover)
+            losses.append((float(occupancy_loss.detach()), float(cover.detach())))
+        self.initialised = True
+        return losses
+
+    # ---- replay -----------------------------------------------------------------------------
+    def _step(self, name: str, loss: torch.Tensor) -> None:
+        _minimise(self.optimisers[name], loss)
+        self.schedulers[name].step()
+
+    def update(self, name: str) -> UpdateResult:
+        """One replay update of network `name` on a batch from the memory."""
+        if self.sampler is None:
+            raise RuntimeError("this learner has no memory to replay")
+        began = time.perf_counter()
+        batch = self.sampler.sample(name, self.config.batch[name])
+        loss = LOSSES[name](getattr(self.networks, name), batch, self.settings, self.generator)
+        if loss is not None:
+            self._step(name, loss)
+        else:
+            # Nothing to supervise in this batch: the update is spent (the limiter counts it)
+            # but the schedule does not advance.
+            pass
+        self.updates[name] += 1
+        value = None if loss is None else float(loss.detach())
+        self.last_loss[name] = value if value is not None else self.last_loss[name]
+        result = UpdateResult(name, self.updates[name], value, time.perf_counter() - began)
+        total = self.total_updates
+        if total % self.config.publish_every == 0:
+            self.version += 1
+        if self.checkpoint_dir is not None and total % self.config.checkpoint_every == 0:
+            self.save()
+        if self.on_update is not None:
+            self.on_update(result, self)
+        return result
+
+    def train_step(self, inserts: int) -> UpdateResult | None:
+        """The update the rate limiter asks for given `inserts` steps, or None if the
+        learner is ahead of the data (the caller waits)."""
+        name = self.limiter.next_network(self.updates, inserts)
+        return None if name is None else self.update(name)
+
+    def explorers_may_insert(self, inserts: int) -> bool:
+        return self.limiter.explorers_may_insert(self.updates, inserts)
+
+    # ---- weights and checkpoints ------------------------------------------------------------
+    def weights(self) -> dict:
+        """Copies of the three state dicts (safe to hand out while training goes on)."""
+        return {name: copy.deepcopy(getattr(self.networks, name).state_dict()) for name in NETWORKS}
+
+    def state(self) -> dict:
+        return {
+            "models": self.weights(),
+            "optimisers": {n: copy.deepcopy(o.state_dict()) for n, o in self.optimisers.items()},
+            "schedulers": {n: s.state_dict() for n, s in self.schedulers.items()},
+            "updates": dict(self.updates), "version": self.version, "initialised": self.initialised,
+            "last_loss": dict(self.last_loss), "seed": self.seed,
+            "rng": {"torch": torch.get_rng_state(), "generator": self.generator.get_state(),
+                    "numpy": self.rng.bit_generator.state, "python": random.getstate()},
+        }
+
+    def save(self, path: str | Path | None = None) -> Path:
+        """Atomic checkpoint: to `path`, else <checkpoint_dir>/latest.pt."""
+        if path is None:
+            if self.checkpoint_dir is None:
+                raise RuntimeError("no checkpoint_dir and no path given")
+            path = self.checkpoint_dir / LATEST
+        return save_checkpoint(self.state(), path)
+
+    def restore(self, path: str | Path) -> None:
+        """Continue from a checkpoint: weights, optimisers, schedules, counters, RNGs, version."""
+        state = load_checkpoint(path)
+        for name in NETWORKS:
+            getattr(self.networks, name).load_state_dict(state["models"][name])
+            self.optimisers[name].load_state_dict(state["optimisers"][name])
+            self.schedulers[name].load_state_dict(state["schedulers"][name])
+        self.updates = {name: int(state["updates"][name]) for name in NETWORKS}
+        self.version = int(state["version"])
+        self.initialised = bool(state["initialised"])
+        self.last_loss = dict(state["last_loss"])
+        torch.set_rng_state(state["rng"]["torch"])
+        self.generator.set_state(state["rng"]["generator"])
+        self.rng.bit_generator.state = state["rng"]["numpy"]
+        random.setstate(state["rng"]["python"])
+
+    def latest_checkpoint(self) -> Path | None:
+        if self.checkpoint_dir is None:
+            return None
+        path = self.checkpoint_dir / LATEST
+        return path if path.is_file() else None
+
+
+def _minimise(optimiser: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    optimiser.zero_grad(set_to_none=True)
+    loss.backward()
+    optimiser.step()

@@ -1,0 +1,172 @@
+"""Memory replay: the loss of each network on a batch sampled from the memory.
+
+Each function rebuilds the network's inputs exactly as the explorer had them at the
+step (recipe in workers/step_record.py), optionally augmented (learner.augmentation),
+and returns a differentiable scalar. Pure functions of (networks, batch, settings).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from learner.augmentation import (colour_jitter, flip_images, jitter_factors, mirror_history_bins,
+                                  mirror_points, mirror_world_T_cam)
+from learner.config import AugmentationConfig
+from memory_store.batch import Batch, SamplingKind
+from models.camera_history import encode_history
+from models.candidate_gains import candidate_gains
+from models.coverage_net import coverage_loss
+from models.depth_loss import depth_loss
+from scenes.camera import invert_rigid
+from workers.proxies import unpack_history
+
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    """What replay needs besides the networks: image size, K (3, 3) (pixels),
+    depth sources m, sensor range (normalised), models config, augmentation (or None)."""
+
+    height: int
+    width: int
+    K: np.ndarray
+    sources: int
+    sensor_range: float
+    models: object
+    augmentation: AugmentationConfig | None
+
+
+def sampling_kinds(sources: int) -> dict[str, SamplingKind]:
+    """The sampler kinds of the three networks (m previous frames + the next one for depth)."""
+    return {
+        "depth": SamplingKind("window", ("rgb", "world_T_cam"), previous=sources, following=1),
+        "occupancy": SamplingKind("step", ("proxy_xyz", "view_world_T_cam", "proxy_history", "query_index",
+                                           "query_count", "query_occupancy", "inputs_filtered_rows",
+                                           "surface_xyz", "filtered_row")),
+        "coverage": SamplingKind("step", ("proxy_xyz", "proxy_occupancy", "proxy_history", "view_world_T_cam",
+                                          "coverage_world_T_cam", "coverage_target")),
+    }
+
+
+def _mirrored(settings: ReplaySettings, generator: torch.Generator) -> bool:
+    aug = settings.augmentation
+    return aug is not None and float(torch.rand(1, generator=generator)) < aug.mirror_probability
+
+
+def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: torch.Generator) -> torch.Tensor:
+    """depth_loss on B windows: target frame m, sources 0..m-1 for the network, and the
+    m previous plus the next frame for the photometric loss."""
+    rgb = np.asarray(batch.arrays["rgb"])                       # (B, m + 2, H, W, 3) uint8
+    poses = np.asarray(batch.arrays["world_T_cam"], dtype=np.float64)
+    m = settings.sources
+    images, world_T_cams = [], []
+    for i in range(batch.size):
+        item_rgb, item_poses = rgb[i], poses[i]
+        if _mirrored(settings, generator):
+            item_rgb, item_poses = flip_images(item_rgb), mirror_world_T_cam(item_poses)
+        frames = torch.from_numpy(np.ascontiguousarray(item_rgb)).permute(0, 3, 1, 2).float() / 255.0
+        if settings.augmentation is not None:
+            frames = colour_jitter(frames, jitter_factors(settings.augmentation, generator))
+        images.append(frames)
+        world_T_cams.append(torch.from_numpy(item_poses.astype(np.float32)))
+    images, world_T_cams = torch.stack(images), torch.stack(world_T_cams)
+    K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32)).expand(batch.size, 3, 3)
+    target, target_pose = images[:, m], world_T_cams[:, m]
+    prediction = net(target, images[:, :m], target_pose, world_T_cams[:, :m], K)
+    loss_sources = torch.cat([images[:, :m], images[:, m + 1:]], dim=1)
+    loss_poses = torch.cat([world_T_cams[:, :m], world_T_cams[:, m + 1:]], dim=1)
+    cfg = settings.models.depth
+    return depth_loss(prediction, target, loss_sources, target_pose, loss_poses, K, cfg.d_min, cfg.d_max,
+                      cfg.ssim_weight, cfg.smoothness_weight).total
+
+
+def _view_inputs(proxy_xyz, history_packed, view_world_T_cam, settings: ReplaySettings, mirror: bool):
+    """Proxies in the view space of the step's camera and their history features there."""
+    history_cfg = settings.models.history
+    history = unpack_history(history_packed, history_cfg.num_bins)
+    points = np.asarray(proxy_xyz, dtype=np.float64)
+    view = np.asarray(view_world_T_cam, dtype=np.float64)
+    if mirror:
+        points, view = mirror_points(points), mirror_world_T_cam(view)
+        history = history[:, torch.from_numpy(mirror_history_bins(history_cfg.elevation_bins,
+                                                                  history_cfg.azimuth_bins))]
+    cam_T_world = invert_rigid(view)
+    rotation = torch.from_numpy(cam_T_world[:3, :3].astype(np.float32))
+    translation = torch.from_numpy(cam_T_world[:3, 3].astype(np.float32))
+    query = torch.from_numpy(points.astype(np.float32)) @ rotation.T + translation
+    features = encode_history(history, rotation, history_cfg.sh_degrees, history_cfg.elevation_bins,
+                              history_cfg.azimuth_bins)
+    return query, features, cam_T_world, rotation, translation
+
+
+def occupancy_item_inputs(batch: Batch, i: int, settings: ReplaySettings, mirror: bool):
+    """(query (Q, 3), surface (S, 3), features (Q, n_sh), target (Q,)) of item i in the view
+    space of its step, as the explorer had them at the step's start; None when the step
+    has no query or S'_t was empty."""
+    count = int(batch.arrays["query_count"][i][0])
+    filtered = batch.ragged["filtered_row"].item(i)[:int(batch.arrays["inputs_filtered_rows"][i][0])]
+    if count == 0 or len(filtered) == 0:
+        return None
+    query_index = np.asarray(batch.arrays["query_index"][i][:count], dtype=np.int64)
+    query, features, _, rotation, translation = _view_inputs(
+        batch.arrays["proxy_xyz"][i][query_index], batch.arrays["proxy_history"][i][query_index],
+        batch.arrays["view_world_T_cam"][i], settings, mirror)
+    surface = np.asarray(batch.ragged["surface_xyz"].item(i)[filtered], dtype=np.float32)
+    if mirror:
+        surface = mirror_points(surface)
+    surface = torch.from_numpy(surface) @ rotation.T + translation
+    target = torch.from_numpy(np.asarray(batch.arrays["query_occupancy"][i][:count], dtype=np.float32))
+    return query, surface, features, target
+
+
+def occupancy_replay_loss(net, batch: Batch, settings: ReplaySettings,
+                          generator: torch.Generator) -> torch.Tensor | None:
+    """MSE between predicted occupancy of the step's queries and their pseudo-GT, inputs
+    (S'_t, histories, view space) as of the step's start. None if no item has queries
+    and a surface."""
+    losses = []
+    for i in range(batch.size):
+        inputs = occupancy_item_inputs(batch, i, settings, _mirrored(settings, generator))
+        if inputs is None:
+            continue
+        query, surface, features, target = inputs
+        predicted = net(query[None], surface[None], torch.tensor([surface.shape[0]]), features[None])[0]
+        losses.append(torch.mean((predicted - target) ** 2))
+    return torch.stack(losses).mean() if losses else None
+
+
+def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: torch.Generator) -> torch.Tensor:
+    """coverage_loss between the predicted gains of the step's cameras (current camera
+    first, then the n captured frames) and their pseudo-GT gains."""
+    losses = []
+    K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32))
+    for i in range(batch.size):
+        mirror = _mirrored(settings, generator)
+        proxies, features, cam_T_world, _, _ = _view_inputs(
+            batch.arrays["proxy_xyz"][i], batch.arrays["proxy_history"][i],
+            batch.arrays["view_world_T_cam"][i], settings, mirror)
+        cameras = np.asarray(batch.arrays["coverage_world_T_cam"][i], dtype=np.float64)
+        if mirror:
+            cameras = mirror_world_T_cam(cameras)
+        view_T_cameras = torch.from_numpy((cam_T_world @ cameras).astype(np.float32))
+        occupancy = torch.from_numpy(np.asarray(batch.arrays["proxy_occupancy"][i], dtype=np.float32))
+        gains = candidate_gains(net, proxies, occupancy, features, view_T_cameras, K, settings.height,
+                                settings.width, generator, max_depth=settings.sensor_range).gains
+        target = torch.from_numpy(np.asarray(batch.arrays["coverage_target"][i], dtype=np.float32))
+        losses.append(coverage_loss(gains[None], target[None]))
+    return torch.stack(losses).mean()
+
+
+LOSSES = {"depth": depth_replay_loss, "occupancy": occupancy_replay_loss, "coverage": coverage_replay_loss}
+
+
+def replay_settings(explorer, models, camera, augmentation: AugmentationConfig | None) -> ReplaySettings:
+    """ReplaySettings from the explorer, models and camera configs (scenes.config.CameraConfig)."""
+    from scenes.camera import intrinsics
+
+    return ReplaySettings(height=camera.height, width=camera.width,
+                          K=intrinsics(camera.height, camera.width, camera.fov_deg),
+                          sources=models.depth.num_sources, sensor_range=explorer.sensor_range,
+                          models=models, augmentation=augmentation)

@@ -1,0 +1,121 @@
+"""Replay rebuilds each network's inputs from the memory as the explorer had them; updates,
+checkpoints and the cube initialisation."""
+
+import numpy as np
+import pytest
+import torch
+
+from learner.config import LearnerConfig
+from learner.learner import Learner
+from learner.replay import (coverage_replay_loss, depth_replay_loss, occupancy_item_inputs,
+                            replay_settings, sampling_kinds)
+from memory_store import MemorySampler, MemoryStore
+from scenes.config import CameraConfig
+from workers.step_record import read_step
+
+
+def _setup(tiny_memory, augment=False, replay=None, learner=None):
+    plain = tiny_memory["plain"]
+    config = LearnerConfig.from_dict({**plain["learner"], **(learner or {})}, replay or plain["replay"])
+    settings = replay_settings(tiny_memory["explorer"], tiny_memory["models"], CameraConfig.from_dict(plain["camera"]),
+                               config.augmentation if augment else None)
+    store = MemoryStore.open(tiny_memory["url"], read_only=True)
+    sampler = MemorySampler(store, sampling_kinds(settings.sources), seed=0, prefetch_depth=0)
+    return config, settings, sampler, store
+
+
+def test_occupancy_inputs_rebuilt_from_the_slot_are_the_explorers(tiny_memory):
+    config, settings, sampler, store = _setup(tiny_memory)
+    checked = 0
+    for step in range(3):
+        batch = sampler.read("occupancy", 0, 0, step)
+        record = read_step(store, 0, 0, step)
+        inputs = occupancy_item_inputs(batch, 0, settings, mirror=False)
+        seen = tiny_memory["captured"][step]
+        if inputs is None:
+            assert record.query_count[0] == 0 or record.inputs_filtered_rows[0] == 0
+            continue
+        query, surface, features, target = inputs
+        count = int(record.query_count[0])
+        index = record.query_index[:count]
+        np.testing.assert_allclose(query.numpy(), seen["proxies"][index], atol=1e-5)
+        np.testing.assert_allclose(features.numpy(), seen["features"][index], atol=1e-4)
+        # S'_t as a set (the network is order-free).
+        assert surface.shape == seen["surface"].shape
+        np.testing.assert_allclose(np.sort(surface.numpy(), axis=0), np.sort(seen["surface"], axis=0), atol=1e-5)
+        np.testing.assert_array_equal(target.numpy(), record.query_occupancy[:count])
+        checked += 1
+    assert checked >= 2
+
+
+def test_mirrored_occupancy_inputs_are_the_mirror_image(tiny_memory):
+    config, settings, sampler, _ = _setup(tiny_memory)
+    batch = sampler.read("occupancy", 0, 0, 2)
+    plain = occupancy_item_inputs(batch, 0, settings, mirror=False)
+    mirrored = occupancy_item_inputs(batch, 0, settings, mirror=True)
+    flip = torch.tensor([-1.0, 1.0, 1.0])
+    torch.testing.assert_close(mirrored[0], plain[0] * flip, atol=1e-5, rtol=0)   # view space: x flips
+    torch.testing.assert_close(mirrored[1], plain[1] * flip, atol=1e-5, rtol=0)
+    assert torch.equal(mirrored[3], plain[3])
+
+
+def test_each_replay_loss_is_finite_and_trains(tiny_memory):
+    config, settings, sampler, _ = _setup(tiny_memory, augment=True)
+    learner = Learner(config, settings, sampler, seed=0)
+    for name in ("depth", "occupancy", "coverage"):
+        before = [p.detach().clone() for p in getattr(learner.networks, name).parameters()]
+        result = learner.update(name)
+        assert result.loss is not None and np.isfinite(result.loss) and result.loss >= 0
+        after = list(getattr(learner.networks, name).parameters())
+        assert any(not torch.equal(a, b) for a, b in zip(after, before)), name
+    assert learner.updates == {"depth": 1, "occupancy": 1, "coverage": 1}
+
+
+def test_depth_window_targets_the_middle_frame(tiny_memory):
+    config, settings, sampler, store = _setup(tiny_memory)
+    batch = sampler.read("depth", 0, 0, 3)                 # target frame 3, sources 1, 2, next 4
+    n = store.settings.frames_per_step
+    frames = [read_step(store, 0, 0, (f - 1) // n).world_T_cam[(f - 1) % n] for f in (1, 2, 3, 4)]
+    np.testing.assert_array_equal(batch.arrays["world_T_cam"][0], np.stack(frames))
+    loss = depth_replay_loss(tiny_memory["networks"].depth, batch, settings, torch.Generator())
+    assert torch.isfinite(loss)
+
+
+def test_learner_follows_the_rate_limiter_and_checkpoints_round_trip(tiny_memory, tmp_path):
+    config, settings, sampler, _ = _setup(tiny_memory, replay={"depth": 2, "occupancy": 1, "coverage": 1},
+                                          learner={"publish_every": 2, "checkpoint_every": 3})
+    learner = Learner(config, settings, sampler, seed=0, checkpoint_dir=tmp_path)
+    inserts = 2
+    while learner.train_step(inserts) is not None:
+        pass
+    assert learner.updates == {"depth": 4, "occupancy": 2, "coverage": 2}
+    assert learner.version == 4 and (tmp_path / "latest.pt").is_file()
+    learner.save()
+    twin = Learner(config, settings, sampler, seed=123, checkpoint_dir=tmp_path)
+    twin.restore(tmp_path / "latest.pt")
+    assert twin.updates == learner.updates and twin.version == learner.version
+    for name in ("depth", "occupancy", "coverage"):
+        mine, theirs = learner.weights()[name], twin.weights()[name]
+        assert all(torch.equal(mine[k], theirs[k]) for k in mine)
+        assert twin.schedulers[name].last_epoch == learner.schedulers[name].last_epoch
+        assert twin.optimisers[name].state_dict()["state"].keys() == learner.optimisers[name].state_dict()["state"].keys()
+    assert torch.equal(twin.generator.get_state(), learner.generator.get_state())
+
+
+def test_cube_initialisation_has_perfect_targets_and_lowers_the_occupancy_loss(tiny_memory):
+    import trimesh
+    from learner.initialisation import cube_scene
+    from learner.config import InitialisationConfig
+
+    config, settings, _, _ = _setup(tiny_memory, learner={"initialisation": {"iterations": 12, "proxies": 500,
+                                                                             "surface_points": 500}})
+    scene = cube_scene(config.initialisation, settings.K, settings.height, settings.width, 2.0,
+                       np.random.default_rng(0))
+    assert 0 < scene.occupied.mean() < 0.6
+    assert scene.coverage_target[0] == 0 and scene.coverage_target[1:].max() > 0
+    assert scene.sees_surface[0].any()
+    learner = Learner(config, settings, None, seed=0)
+    losses = learner.initialise()
+    assert len(losses) == 12 and learner.initialised
+    first, last = np.mean([l[0] for l in losses[:3]]), np.mean([l[0] for l in losses[-3:]])
+    assert last < first
