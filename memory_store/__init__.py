@@ -1,7 +1,7 @@
 """The shared Zarr memory: schema, one writer per explorer, the learner's sampler, checks."""
 
 from memory_store.batch import Batch, BatchIds, RaggedArray, SamplingKind
-from memory_store.check import CheckReport, check
+from memory_store.checking import CheckReport, check
 from memory_store.config import MemoryConfig
 from memory_store.errors import (
     DamagedStoreError,
@@ -24,3 +24,4 @@ __all__ = [
     "RaggedArray", "RecordError", "SampleTimeout", "SamplingKind", "Schema", "StepRecord", "StoreMismatchError",
     "StoreSettings", "TrajectoryMeta", "WriterStateError", "check",
 ]
+

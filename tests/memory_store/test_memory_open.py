@@ -13,7 +13,7 @@ from memory_store import (
     ArraySpec, DamagedStoreError, MemorySampler, MemoryStore, MemoryWriter, NotAStoreError, SamplingKind,
     Schema, StoreMismatchError, StoreSettings, check,
 )
-from memory_store.check import main as check_main
+from memory_store.checking import main as check_main
 from tests.memory_store import memory_tiny as tiny
 
 
@@ -85,6 +85,18 @@ def test_check_passes_a_sound_store_and_cli_says_ok(path, capsys):
     (path / "explorer_000" / "slot_00" / "rgb" / "c" / "zarr.1234.partial").write_bytes(b"xx")
     report = check(path)
     assert report.ok and len(report.notes) == 1 and "1 temporary '*.partial' file(s)" in report.notes[0]
+
+
+def test_check_command_line(path):
+    import subprocess
+    import sys
+
+    ran = subprocess.run([sys.executable, "-m", "memory_store.check", str(path)], capture_output=True, text=True,
+                         timeout=120)
+    assert ran.returncode == 0 and ran.stdout.strip().endswith("OK") and "Warning" not in ran.stderr
+    missing = subprocess.run([sys.executable, "-m", "memory_store.check", str(path / "nope")], capture_output=True,
+                             text=True, timeout=120)
+    assert missing.returncode == 1 and "the path does not exist" in missing.stdout
 
 
 def _chunk(path, array, *index):
