@@ -50,10 +50,15 @@ class Explorer:
 
     depth: "network" (the RGB-only default) or "ground_truth" (tests and the
     perfect-depth ablation). writer: a memory_store.MemoryWriter or None.
+    on_step: called as on_step(record) after each step is built (and handed to the writer),
+    before the next decision: the distributed system pulls newer weights there
+    (load_weights applies from the next step on), reports progress and waits on its rate
+    limiter; an exception raised by it ends the run (steps already written stay committed).
     """
 
     def __init__(self, config: ExplorerConfig, models: ModelsConfig, networks: Networks,
-                 explorer_id: int = 0, writer=None, depth: str = "network", weights_version: int = 0):
+                 explorer_id: int = 0, writer=None, depth: str = "network", weights_version: int = 0,
+                 on_step=None):
         if depth not in ("network", "ground_truth"):
             raise ValueError(f"depth must be 'network' or 'ground_truth', got {depth!r}")
         self.config = config
@@ -63,10 +68,12 @@ class Explorer:
         self.writer = writer
         self.depth_mode = depth
         self.weights_version = int(weights_version)
+        self.on_step = on_step
 
     def load_weights(self, state_dicts: dict, version: int) -> None:
         """New weights (depth, occupancy, coverage state dicts) from the learner; they apply
-        in the next run(), whose records carry `version` as weights_version."""
+        from the next NBV step (when called from on_step) or the next run(), whose records
+        carry `version` as weights_version."""
         for name in ("depth", "occupancy", "coverage"):
             getattr(self.networks, name).load_state_dict(state_dicts[name])
         self.networks.eval()
@@ -157,6 +164,8 @@ class Explorer:
                 self.writer.write_step(record.to_memory())
             timings["memory"] += time.perf_counter() - began
             records.append(record)
+            if self.on_step is not None:
+                self.on_step(record)
             pose = target
             visited.append(pose)
             current = perceived[-1].world_T_cam
