@@ -1,7 +1,8 @@
 """Entry point: compose the Hydra config, validate it, dispatch the task.
 
 Wiring only: each task's body lives in its room (evaluation/task.py for
-``task=evaluate``). Configuration is read here, once, into the rooms' typed
+``task=evaluate``); ``task=train`` (default) and ``task=replay`` run the distributed system
+(launch_train.py, launch_supervisor.py: Ray only there and in the thin actor wrappers). Configuration is read here, once, into the rooms' typed
 config objects; an invalid value stops the run with a message naming the key
 and a non-zero exit status, before any scene is loaded.
 """
@@ -57,7 +58,19 @@ def evaluate_task(cfg: DictConfig) -> None:
     run_task(scenes_config, config, run_dir)
 
 
-TASKS = {"evaluate": evaluate_task}
+def train_task(cfg: DictConfig) -> None:
+    from launch_train import train_task as run
+
+    run(cfg)
+
+
+def replay_task(cfg: DictConfig) -> None:
+    from launch_train import replay_task as run
+
+    run(cfg)
+
+
+TASKS = {"evaluate": evaluate_task, "train": train_task, "replay": replay_task}
 
 
 def dispatch(cfg: DictConfig) -> int:

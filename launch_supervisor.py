@@ -1,0 +1,248 @@
+"""The watch loop of a training run: one learner actor, `workers` explorer actors.
+
+Faults: an explorer whose process dies is restarted by Ray (max_restarts) and given its
+remaining trajectories again; a learner that dies comes back from its last checkpoint and is
+started again; Ctrl-C (or the minutes budget) asks every explorer to stop after its current
+step and the learner to write its final checkpoint. Pending calls are bounded with ray.wait.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import ray
+from ray.exceptions import GetTimeoutError, RayActorError
+
+TRAJECTORY_FIELDS = ("explorer", "trajectory", "scene", "start_pose", "steps", "seconds", "steps_per_s",
+                     "wait_s", "weights_versions", "auc", "final_coverage")
+
+
+class Supervisor:
+    def __init__(self, plan, task: str):
+        self.plan, self.task = plan, task
+        self.trajectories: dict[tuple[int, int], dict] = {}
+        self.progress: dict[int, dict] = {}
+        self.status: dict = {}
+        self.restarts = {"learner": 0, "explorers": {}}
+        metrics = plan.run_dir / "metrics"
+        (metrics / "coverage").mkdir(parents=True, exist_ok=True)
+        self._csv_path = metrics / "trajectories.csv"
+        fresh = not self._csv_path.exists()
+        self._csv_file = open(self._csv_path, "a", newline="")
+        self._csv = csv.writer(self._csv_file)
+        if fresh:
+            self._csv.writerow(TRAJECTORY_FIELDS)
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._board = SummaryWriter(str(plan.run_dir / "tensorboard" / "explorers"))
+        except ImportError:
+            self._board = None
+
+    # ---- the loop ---------------------------------------------------------------------------
+    def run(self) -> dict:
+        from learner.actor import remote_learner
+        from workers.actor import remote_explorer
+
+        began = time.monotonic()
+        plan = self.plan
+        # Constructor arguments held here for the whole run, so restarts can re-read them.
+        self._specs = (ray.put(plan.learner), ray.put(plan.explorer))
+        learner = remote_learner(self._specs[0])
+        ray.get(learner.start.remote())
+        explorers, runs = {}, {}
+        per_explorer = plan.budget.trajectories
+        for i in range(plan.workers if self.task == "train" else 0):
+            explorers[i] = remote_explorer(self._specs[1], i, learner)
+            runs[i] = explorers[i].run.remote(per_explorer)
+        reason = "budget"
+        display = _Display(plan.progress and sys.stdout.isatty())
+        try:
+            with display:
+                while True:
+                    self._watch_runs(explorers, runs, per_explorer)
+                    self._poll(learner, explorers)
+                    display.update(self.progress, self.status, self.trajectories)
+                    if self.status.get("error"):
+                        raise RuntimeError(f"the learner failed: {self.status['error']}")
+                    if self.task == "train" and not runs:
+                        break
+                    if self.task == "replay" and self.status.get("caught_up"):
+                        reason = "memory replayed"
+                        break
+                    if plan.budget.minutes is not None and time.monotonic() - began > 60 * plan.budget.minutes:
+                        reason = "minutes budget"
+                        break
+        except KeyboardInterrupt:
+            reason = "interrupted"
+        self._stop(explorers, runs)
+        if reason == "budget":
+            self._drain(learner)
+        learner_summary = self._stop_learner(learner)
+        self._csv_file.close()
+        if self._board is not None:
+            self._board.close()
+        return {"reason": reason, "seconds": time.monotonic() - began, "task": self.task,
+                "learner": learner_summary, "explorers": self.progress, "restarts": self.restarts,
+                "trajectories": [self.trajectories[k] for k in sorted(self.trajectories)]}
+
+    def _watch_runs(self, explorers, runs, per_explorer) -> None:
+        if not runs:
+            time.sleep(self.plan.poll_s)
+            return
+        ready, _ = ray.wait(list(runs.values()), num_returns=len(runs), timeout=self.plan.poll_s)
+        for i, ref in list(runs.items()):
+            if ref not in ready:
+                continue
+            try:
+                for summary in ray.get(ref):
+                    self._record(summary)
+                del runs[i]
+            except RayActorError:
+                # The process died: Ray restarts the actor; it continues with its next trajectory.
+                self.restarts["explorers"][i] = self.restarts["explorers"].get(i, 0) + 1
+                done = sum(1 for (e, _) in self.trajectories if e == i)
+                remaining = None if per_explorer is None else max(0, per_explorer - done)
+                if remaining == 0:
+                    del runs[i]
+                else:
+                    runs[i] = explorers[i].run.remote(remaining)
+
+    def _poll(self, learner, explorers) -> None:
+        refs = {explorers[i].progress.remote(): i for i in explorers}
+        refs_finished = {explorers[i].finished.remote(): i for i in explorers}
+        status_ref = learner.status.remote()
+        everything = list(refs) + list(refs_finished) + [status_ref]
+        ready, _ = ray.wait(everything, num_returns=len(everything), timeout=self.plan.poll_s)
+        for ref in ready:
+            try:
+                value = ray.get(ref)
+            except RayActorError:
+                continue
+            if ref in refs:
+                self.progress[refs[ref]] = value
+            elif ref in refs_finished:
+                for summary in value:
+                    self._record(summary)
+        if status_ref in ready:
+            try:
+                self.status = ray.get(status_ref)
+            except RayActorError:
+                self.status = {**self.status, "restarting": True}
+                self.restarts["learner"] += 1
+                return
+            if not self.status.get("started"):
+                learner.start.remote()     # a restarted learner (restored from its checkpoint)
+
+    def _record(self, summary: dict) -> None:
+        key = (summary["explorer"], summary["trajectory"])
+        if key in self.trajectories:
+            return
+        coverage = summary.get("coverage")
+        row = {k: summary.get(k) for k in TRAJECTORY_FIELDS}
+        row["final_coverage"] = coverage[-1] if coverage else None
+        self.trajectories[key] = {**row, "weights_versions": summary["weights_versions"]}
+        self._csv.writerow([json.dumps(row[k]) if isinstance(row[k], list) else row[k] for k in TRAJECTORY_FIELDS])
+        self._csv_file.flush()
+        if coverage:
+            name = f"explorer{summary['explorer']:03d}_trajectory{summary['trajectory']:05d}.json"
+            (self.plan.run_dir / "metrics" / "coverage" / name).write_text(json.dumps(summary))
+            if self._board is not None:
+                self._board.add_scalar(f"auc/explorer{summary['explorer']}", summary["auc"], summary["trajectory"])
+        print(f"explorer {summary['explorer']} finished trajectory {summary['trajectory']} on {summary['scene']}: "
+              f"{summary['steps']} steps, {summary['steps_per_s']:.2f} steps/s, weights {summary['weights_versions']}"
+              + (f", AUC {summary['auc']:.3f}" if "auc" in summary else ""), flush=True)
+
+    def _stop(self, explorers, runs) -> None:
+        for actor in explorers.values():
+            actor.stop.remote()
+        deadline = time.monotonic() + 120
+        while runs and time.monotonic() < deadline:
+            ready, _ = ray.wait(list(runs.values()), num_returns=1, timeout=1.0)
+            for i, ref in list(runs.items()):
+                if ref in ready:
+                    try:
+                        for summary in ray.get(ref):
+                            self._record(summary)
+                    except RayActorError:
+                        pass
+                    del runs[i]
+        closes = [actor.close.remote() for actor in explorers.values()]
+        ray.wait(closes, num_returns=len(closes), timeout=30)
+        self._poll_final(explorers)
+
+    def _poll_final(self, explorers) -> None:
+        refs = {explorers[i].progress.remote(): i for i in explorers}
+        ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=10) if refs else ([], [])
+        for ref in ready:
+            try:
+                self.progress[refs[ref]] = ray.get(ref)
+            except RayActorError:
+                pass
+
+    def _drain(self, learner, timeout_s: float = 120.0) -> None:
+        """Let the learner do the replay it owes for the last inserted steps (bounded)."""
+        deadline, settled = time.monotonic() + timeout_s, 0
+        while time.monotonic() < deadline and settled < 2:
+            try:
+                status = ray.get(learner.status.remote(), timeout=30)
+            except (RayActorError, GetTimeoutError):
+                time.sleep(1.0)
+                continue
+            if status.get("error"):
+                return
+            if not status.get("started"):
+                learner.start.remote()
+            settled = settled + 1 if status["lag"] == 0 else 0
+            time.sleep(max(self.plan.learner.config.wait_s * 4, 0.2))
+
+    def _stop_learner(self, learner) -> dict:
+        for _ in range(3):
+            try:
+                return ray.get(learner.stop.remote(), timeout=300)
+            except (RayActorError, GetTimeoutError):
+                time.sleep(1.0)
+        return dict(self.status)
+
+
+class _Display:
+    """A live rich table per explorer and for the learner (only on a terminal)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.live = None
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.live import Live
+
+            self.live = Live(refresh_per_second=2)
+            self.live.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self.live is not None:
+            self.live.__exit__(*exc)
+
+    def update(self, progress: dict, status: dict, trajectories: dict) -> None:
+        if self.live is None:
+            return
+        from rich.table import Table
+
+        table = Table(title="MACARONS training")
+        for column in ("explorer", "scene", "trajectory", "step", "steps/s", "weights", "waited s", "done"):
+            table.add_column(column)
+        for i in sorted(progress):
+            p = progress[i]
+            table.add_row(str(i), str(p.get("scene")), str(p.get("trajectory")), str(p.get("step")),
+                          f"{p.get('steps_per_s', 0):.2f}", str(p.get("version")), f"{p.get('wait_s', 0):.0f}",
+                          str(p.get("finished")))
+        losses = {k: (f"{v:.4f}" if v is not None else "-") for k, v in (status.get("last_loss") or {}).items()}
+        table.caption = (f"learner: updates {status.get('updates')} losses {losses} version {status.get('version')} "
+                         f"inserts {status.get('inserts')} lag {status.get('lag', 0):.1f} "
+                         f"updates/s {status.get('updates_per_s', 0):.2f}")
+        self.live.update(table)

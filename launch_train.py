@@ -1,0 +1,201 @@
+"""task=train and task=replay: the supervisor of the distributed system (wiring only).
+
+Reads the configuration into the rooms' typed configs (every error before Ray starts),
+creates or opens the memory, starts one learner actor and `workers` explorer actors, watches
+them (restarting dead ones, stopping at the budget or on Ctrl-C with a final checkpoint),
+shows progress, writes metrics and a summary, and shuts Ray down (also between the jobs of a
+-m sweep). The rooms stay plain classes: learner/service.py, workers/service.py.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from conf_errors import ConfigError
+
+RESUMED_KEYS = ("workers", "budget", "ray", "train", "fault")
+
+
+@dataclass(frozen=True)
+class SystemPlan:
+    """What a run does, fully validated: specs of the learner and explorers, budget, Ray."""
+
+    run_dir: Path
+    memory_url: str
+    learner: object
+    explorer: object
+    workers: int
+    budget: object
+    ray_address: str | None
+    ray_cpus: int | None
+    poll_s: float
+    progress: bool
+    resumed: bool
+
+
+def _plain(node):
+    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+
+
+def resolved_config(cfg) -> tuple[dict, Path, bool]:
+    """(plain config, run folder, resumed): `resume=<run folder>` takes that run's config.yaml,
+    except the keys RESUMED_KEYS, which come from this command."""
+    plain = _plain(cfg)
+    resume = plain.get("resume")
+    if resume is None:
+        from launch import run_dir_of
+
+        return plain, run_dir_of(cfg), False
+    folder = Path(str(resume)).expanduser().resolve()
+    saved = folder / "config.yaml"
+    if not saved.is_file():
+        raise ConfigError("resume", f"{folder} is not a run folder (no config.yaml there)")
+    if not (folder / "memory.zarr").exists() and not OmegaConf.load(saved).get("memory", {}).get("url"):
+        raise ConfigError("resume", f"{folder} holds no memory.zarr to continue")
+    base = _plain(OmegaConf.load(saved))
+    for key in RESUMED_KEYS:
+        if key in plain:
+            base[key] = plain[key]
+    base["resume"] = str(folder)
+    return base, folder, True
+
+
+def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
+    """Every room's config from the plain dict; raises ConfigError naming the key."""
+    from evaluation.config import EvaluationConfig
+    from learner.config import BudgetConfig, LearnerConfig
+    from learner.replay import replay_settings
+    from learner.service import LearnerSpec
+    from memory_store.config import MemoryConfig
+    from models.config import ModelsConfig
+    from scenes.config import ScenesConfig
+    from workers.config import ExplorerConfig
+    from workers.service import ExplorerSpec
+
+    workers = plain.get("workers")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < (1 if task == "train" else 0):
+        raise ConfigError("workers", f"must be an integer >= 1 (explorers to run), got {workers!r}")
+    seed = plain.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ConfigError("seed", f"must be an integer, got {seed!r}")
+    learner_config = LearnerConfig.from_cfg(plain)
+    models = ModelsConfig.from_cfg(plain)
+    explorer = ExplorerConfig.from_cfg(plain)
+    memory = MemoryConfig.from_cfg(plain)
+    scenes = ScenesConfig.from_cfg(plain)
+    from launch import check_scene_files
+
+    check_scene_files(scenes)
+    if learner_config.augmentation.mirror_probability > 0 and models.history.azimuth_bins % 2:
+        raise ConfigError("learner.augmentation.mirror_probability",
+                          f"mirroring needs an even models.history.azimuth_bins, got {models.history.azimuth_bins}")
+    budget = BudgetConfig.from_dict(plain.get("budget"))
+    train = dict(plain.get("train") or {})
+    ray_section = dict(plain.get("ray") or {})
+    cpus = ray_section.get("num_cpus")
+    if cpus is not None and (isinstance(cpus, bool) or not isinstance(cpus, int) or cpus < 1):
+        raise ConfigError("ray.num_cpus", f"must be an integer >= 1 or null, got {cpus!r}")
+    coverage = None
+    if train.get("log_coverage", False):
+        coverage = EvaluationConfig.from_dict(plain["evaluation"], policy="random", seed=seed).coverage
+    url = memory.url or str(run_dir / "memory.zarr")
+    fault = plain.get("fault")
+    if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
+        raise ConfigError("fault", f"must be null or {{explorer: i, after_steps: s}}, got {fault!r}")
+    settings = replay_settings(explorer, models, scenes.camera, learner_config.augmentation)
+    learner_spec = LearnerSpec(config=learner_config, settings=settings, memory=memory, memory_url=url,
+                               run_dir=str(run_dir), seed=seed, stop_when_caught_up=(task == "replay"))
+    explorer_spec = ExplorerSpec(explorer=explorer, models=models, memory=memory, scenes=scenes,
+                                 memory_url=url, run_dir=str(run_dir), workers=max(workers, 1), seed=seed,
+                                 coverage=coverage, fault=fault)
+    return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
+                      workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
+                      poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
+                      resumed=resumed)
+
+
+def open_memory(plan: SystemPlan, must_exist: bool):
+    """The run's memory: created on a first run, opened (and checked to match) otherwise."""
+    from memory_store import MemoryStore
+    from workers.step_record import explorer_schema, macarons_store_settings
+
+    spec = plan.explorer
+    camera = spec.scenes.camera
+    schema = explorer_schema(spec.explorer, spec.models, camera.height, camera.width)
+    settings = macarons_store_settings(spec.explorer, camera.height, camera.width, spec.memory.slots_per_explorer)
+    if must_exist:
+        return MemoryStore.open(plan.memory_url, schema, settings)
+    return MemoryStore.open_or_create(plan.memory_url, schema, settings)
+
+
+def train_task(cfg) -> None:
+    plain, run_dir, resumed = resolved_config(cfg)
+    plan = plan_of(plain, run_dir, resumed, "train")
+    _run(plan, plain, "train")
+
+
+def replay_task(cfg) -> None:
+    plain, run_dir, resumed = resolved_config(cfg)
+    if not (plain.get("memory") or {}).get("url") and not resumed:
+        raise ConfigError("memory.url", "task=replay needs an existing memory: memory.url=<path to memory.zarr>")
+    plan = plan_of(plain, run_dir, resumed, "replay")
+    _run(plan, plain, "replay")
+
+
+def _run(plan: SystemPlan, plain: dict, task: str) -> None:
+    from memory_store.errors import MemoryStoreError
+
+    plan.run_dir.mkdir(parents=True, exist_ok=True)
+    (plan.run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
+    try:
+        store = open_memory(plan, must_exist=(task == "replay" or plan.resumed))
+    except MemoryStoreError as error:
+        raise ConfigError("memory.url", str(error)) from error
+    inserted_before = _inserted(store)
+    import ray
+
+    # A Ray already running in this process (tests, notebooks) is used and left running.
+    owned = not ray.is_initialized()
+    if owned and plan.ray_address:
+        ray.init(address=plan.ray_address, include_dashboard=False)
+    elif owned:
+        ray.init(num_cpus=plan.ray_cpus or os.cpu_count(), include_dashboard=False)
+    try:
+        from launch_supervisor import Supervisor
+
+        summary = Supervisor(plan, task).run()
+    finally:
+        if owned:
+            ray.shutdown()
+    summary["inserted_steps_before"] = inserted_before
+    summary["inserted_steps"] = _inserted(store)
+    (plan.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    _print_summary(summary, plan)
+
+
+def _inserted(store) -> int:
+    return int(sum(s.inserted_steps for s in store.stats().values())) if store.explorer_ids() else 0
+
+
+def _print_summary(summary: dict, plan: SystemPlan) -> None:
+    learner = summary.get("learner") or {}
+    lines = [f"run finished ({summary['reason']}) in {summary['seconds']:.0f} s",
+             f"  steps committed: {summary['inserted_steps']} (this run: "
+             f"{summary['inserted_steps'] - summary['inserted_steps_before']})",
+             f"  updates: {learner.get('updates')}  weights version {learner.get('version')}",
+             f"  last losses: {learner.get('last_loss')}"]
+    aucs = [t["auc"] for t in summary["trajectories"] if t.get("auc") is not None]
+    if aucs:
+        lines.append(f"  AUC of the last training trajectories (ground truth): "
+                     + ", ".join(f"{a:.3f}" for a in aucs[-plan.workers:]))
+    lines.append(f"  written to {plan.run_dir} (memory {plan.memory_url}, checkpoints/, metrics/, "
+                 f"tensorboard/, summary.json)")
+    print("\n".join(lines))

@@ -1,0 +1,46 @@
+"""Thin Ray actor around LearnerService: weights go into the object store once per version and
+every explorer gets the same ObjectRef. Created with num_cpus=0 (REFERENCE: on a 2-core box,
+actors asking for a CPU each stay pending) and max_restarts, so a dead learner comes back from
+its last checkpoint (its constructor restores it); calls are not retried (not all idempotent).
+"""
+
+from __future__ import annotations
+
+import ray
+
+from learner.service import LearnerService, LearnerSpec
+
+
+class LearnerActor:
+    def __init__(self, spec: LearnerSpec):
+        self.service = LearnerService(spec)
+        self._published: tuple[int, list] | None = None
+
+    def pid(self) -> int:
+        import os
+
+        return os.getpid()
+
+    def start(self) -> bool:
+        return self.service.start()
+
+    def status(self) -> dict:
+        return self.service.status()
+
+    def weights_ref(self) -> tuple[int, list]:
+        """(version, [ObjectRef of the state dicts]); the ref is put once per version (inside a
+        list so Ray hands over the reference, not the weights)."""
+        version = self.service.learner.version
+        if self._published is None or self._published[0] != version:
+            version, weights = self.service.weights()
+            self._published = (version, [ray.put(weights)])
+        return self._published
+
+    def stop(self) -> dict:
+        return self.service.stop()
+
+
+def remote_learner(spec: LearnerSpec):
+    """A restartable learner actor handle."""
+    return ray.remote(LearnerActor).options(num_cpus=0, max_restarts=-1, max_task_retries=0,
+                                            max_concurrency=4).remote(spec)

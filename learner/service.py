@@ -1,0 +1,185 @@
+"""The learner as a long-running service: a training thread around Learner that replays the
+memory as fast as the rate limiter allows, plus metrics (CSV, TensorBoard). Plain Python:
+learner/actor.py makes it a Ray actor; task=replay and tests use it directly.
+"""
+
+from __future__ import annotations
+
+import csv
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from learner.config import NETWORKS, LearnerConfig
+from learner.learner import Learner, UpdateResult
+from learner.replay import ReplaySettings, sampling_kinds
+
+
+@dataclass(frozen=True)
+class LearnerSpec:
+    """Everything a learner process needs. memory_url: the Zarr memory; run_dir: where
+    checkpoints/ and metrics/ go; memory: memory_store.config.MemoryConfig; threads: torch
+    threads of the process; stop_when_caught_up: end once every owed update is done and no
+    new step arrives (task=replay)."""
+
+    config: LearnerConfig
+    settings: ReplaySettings
+    memory: object
+    memory_url: str
+    run_dir: str
+    seed: int = 0
+    threads: int = 1
+    stop_when_caught_up: bool = False
+
+
+class MetricsLog:
+    """Appends one CSV row per update to <run_dir>/metrics/learner.csv and mirrors the losses
+    to TensorBoard (<run_dir>/tensorboard/learner)."""
+
+    FIELDS = ("time", "network", "update", "loss", "seconds", "version", "inserts")
+
+    def __init__(self, run_dir: str | Path):
+        folder = Path(run_dir) / "metrics"
+        folder.mkdir(parents=True, exist_ok=True)
+        self.path = folder / "learner.csv"
+        fresh = not self.path.exists()
+        self._file = open(self.path, "a", newline="")
+        self._csv = csv.writer(self._file)
+        if fresh:
+            self._csv.writerow(self.FIELDS)
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._board = SummaryWriter(str(Path(run_dir) / "tensorboard" / "learner"))
+        except ImportError:  # tensorboard is optional for the CSV to work
+            self._board = None
+
+    def log(self, result: UpdateResult, version: int, inserts: int) -> None:
+        self._csv.writerow([f"{time.time():.3f}", result.network, result.update,
+                            "" if result.loss is None else f"{result.loss:.6g}", f"{result.seconds:.4f}",
+                            version, inserts])
+        if self._board is not None and result.loss is not None:
+            self._board.add_scalar(f"loss/{result.network}", result.loss, result.update)
+
+    def flush(self) -> None:
+        self._file.flush()
+        if self._board is not None:
+            self._board.flush()
+
+    def close(self) -> None:
+        self.flush()
+        self._file.close()
+        if self._board is not None:
+            self._board.close()
+
+
+class LearnerService:
+    """Builds the Learner (restored from <run_dir>/checkpoints/latest.pt when there is one,
+    else initialised on cube scenes and checkpointed as version 0) and trains it in a thread."""
+
+    def __init__(self, spec: LearnerSpec):
+        from memory_store import MemorySampler, MemoryStore
+
+        torch.set_num_threads(spec.threads)
+        self.spec = spec
+        self.checkpoint_dir = Path(spec.run_dir) / "checkpoints"
+        self.store = MemoryStore.open(spec.memory_url)
+        self.learner = Learner(spec.config, spec.settings, None, seed=spec.seed,
+                               checkpoint_dir=self.checkpoint_dir, on_update=self._logged)
+        self.restored = self.learner.latest_checkpoint() is not None
+        if self.restored:
+            self.learner.restore(self.checkpoint_dir / "latest.pt")
+        elif not spec.config.replay.frozen or spec.config.initialisation.iterations:
+            self.learner.initialise()
+            self.learner.save()
+        # A restarted learner must not redraw the batches it already trained on.
+        sampler_seed = [spec.seed, self.learner.total_updates]
+        self.learner.sampler = MemorySampler.from_config(self.store, sampling_kinds(spec.settings.sources),
+                                                         spec.memory, seed=hash(tuple(sampler_seed)) % 2**31)
+        self.metrics = MetricsLog(spec.run_dir)
+        self.inserts = 0
+        self.waiting_s = 0.0
+        self.caught_up = False
+        self.error: str | None = None
+        self.began = time.monotonic()
+        self.updates_at_start = self.learner.total_updates
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _logged(self, result: UpdateResult, learner: Learner) -> None:
+        self.metrics.log(result, learner.version, self.inserts)
+
+    # ---- control ------------------------------------------------------------------------------
+    def start(self) -> bool:
+        """Start the training thread (idempotent); True if it runs."""
+        with self._lock:
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="learner", daemon=True)
+                self._thread.start()
+        return True
+
+    def _run(self) -> None:
+        from memory_store.errors import SampleTimeout
+
+        try:
+            idle_since = None
+            while not self._stopping.is_set():
+                self.inserts = self.learner.sampler.inserted_steps()
+                try:
+                    with self._lock:
+                        result = self.learner.train_step(self.inserts)
+                except SampleTimeout:
+                    result = None            # not enough committed frames for a window yet
+                if result is None:
+                    began = time.monotonic()
+                    idle_since = idle_since or began
+                    if self.spec.stop_when_caught_up and began - idle_since > 1.0:
+                        self.caught_up = True
+                        return
+                    self._stopping.wait(self.spec.config.wait_s)
+                    self.waiting_s += time.monotonic() - began
+                else:
+                    idle_since = None
+        except Exception as error:  # reported through status(); the supervisor stops the run
+            import traceback
+
+            self.error = f"{error!r}\n{traceback.format_exc()}"
+
+    def stop(self) -> dict:
+        """Stop training, write the final checkpoint, return the summary."""
+        self._stopping.set()
+        if self._thread is not None:
+            self._thread.join()
+        with self._lock:
+            path = self.learner.save()
+        self.learner.sampler.close()
+        self.metrics.close()
+        summary = self.status()
+        summary["checkpoint"] = str(path)
+        return summary
+
+    # ---- reporting ------------------------------------------------------------------------------
+    def status(self) -> dict:
+        learner = self.learner
+        elapsed = max(time.monotonic() - self.began, 1e-9)
+        return {
+            "version": learner.version, "updates": dict(learner.updates), "total_updates": learner.total_updates,
+            "last_loss": dict(learner.last_loss), "inserts": int(self.inserts),
+            "lag": learner.limiter.lag(learner.updates, self.inserts),
+            "may_insert": learner.explorers_may_insert(self.inserts),
+            "updates_per_s": (learner.total_updates - self.updates_at_start) / elapsed,
+            "waiting_s": self.waiting_s, "started": self._thread is not None,
+            "caught_up": self.caught_up, "restored": self.restored, "error": self.error,
+            "memory_bytes": None,
+        }
+
+    def weights(self) -> tuple[int, dict]:
+        with self._lock:
+            return self.learner.version, self.learner.weights()
+
+
+__all__ = ["LearnerSpec", "LearnerService", "MetricsLog", "NETWORKS"]

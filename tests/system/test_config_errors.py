@@ -1,0 +1,37 @@
+"""Bad configuration stops the run with a clear error before Ray starts."""
+
+import subprocess
+import sys
+
+import pytest
+
+from launch import EXIT_BAD_CONFIG, dispatch
+
+from conftest import ROOT, compose_config
+
+
+@pytest.mark.parametrize("override, key", [("workers=0", "workers"), ("replay.depth=-1", "replay.depth"),
+                                            ("learner.lr.coverage=-1", "learner.lr.coverage"),
+                                            ("budget.minutes=0", "budget.minutes")])
+def test_bad_values_exit_before_ray(tmp_path, capsys, override, key):
+    import ray
+
+    cfg = compose_config("preset=tiny", f"run_dir={tmp_path}", override)
+    assert dispatch(cfg) == EXIT_BAD_CONFIG
+    assert f"'{key}'" in capsys.readouterr().err
+    assert not ray.is_initialized()
+    assert not (tmp_path / "memory.zarr").exists()
+
+
+def test_replay_task_needs_a_memory(tmp_path, capsys):
+    cfg = compose_config("preset=tiny", "task=replay", f"run_dir={tmp_path}")
+    assert dispatch(cfg) == EXIT_BAD_CONFIG
+    assert "memory.url" in capsys.readouterr().err
+
+
+def test_unknown_scene_is_refused_by_the_command_line(tmp_path):
+    run = subprocess.run([sys.executable, "launch.py", "preset=tiny", "scene=atlantis", f"run_dir={tmp_path}"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode != 0
+    assert "scene/atlantis" in run.stderr
+    assert not (tmp_path / "memory.zarr").exists()

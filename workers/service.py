@@ -1,0 +1,207 @@
+"""An explorer as a long-running service: trajectories one after the other on its share of
+the scenes, writing the memory, pulling newer weights every step and waiting on the learner's
+rate limiter. Plain Python: workers/actor.py makes it a Ray actor.
+
+Scenes are dealt round-robin (explorer i gets scenes i, i + W, i + 2W, ...; one of them when
+there are fewer scenes than explorers) and a new trajectory starts after `explorer.steps`
+steps, on the next scene of the share. Trajectory k of explorer i is seeded by
+(seed, i, k) and starts at start pose k // len(share) of its scene, so a restarted explorer
+goes on where the memory says it stopped.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+@dataclass(frozen=True)
+class ExplorerSpec:
+    """explorer, models, memory, scenes: the rooms' typed configs; coverage: an
+    evaluation CoverageConfig to log the ground-truth coverage of each finished trajectory
+    (None: not logged); run_dir: the run folder; fault: {"explorer", "after_steps"} makes that
+    explorer's process exit once (tests)."""
+
+    explorer: object
+    models: object
+    memory: object
+    scenes: object
+    memory_url: str
+    run_dir: str
+    workers: int
+    seed: int = 0
+    coverage: object = None
+    threads: int = 1
+    fault: dict | None = None
+
+
+class StopRequested(Exception):
+    """Raised from the step hook to end the current trajectory when the run stops."""
+
+
+def scene_share(n_scenes: int, workers: int, explorer_id: int) -> list[int]:
+    """Scene indices of explorer `explorer_id`, round-robin."""
+    share = list(range(explorer_id, n_scenes, workers))
+    return share or [explorer_id % n_scenes]
+
+
+class ExplorerService:
+    """link: an object with status() -> dict (version, may_insert) and weights(version) ->
+    (version, state dicts), the way to the learner (a Ray handle wrapper or a local learner)."""
+
+    def __init__(self, spec: ExplorerSpec, explorer_id: int, link):
+        from memory_store import MemoryStore, MemoryWriter
+        from workers.explorer import Explorer
+        from workers.networks import Networks
+
+        torch.set_num_threads(spec.threads)
+        self.spec, self.explorer_id, self.link = spec, int(explorer_id), link
+        self.share = scene_share(len(spec.scenes.scenes), spec.workers, self.explorer_id)
+        self._scenes: dict[int, object] = {}
+        self._points: dict[int, object] = {}
+        self.store = MemoryStore.open(spec.memory_url)
+        self.writer = MemoryWriter.from_config(self.store, self.explorer_id, spec.memory)
+        networks = Networks.fresh(spec.models, spec.seed)
+        self.explorer = Explorer(spec.explorer, spec.models, networks, self.explorer_id, self.writer,
+                                 on_step=self._on_step)
+        self.versions_used: set[int] = set()
+        self.pull_failures = 0
+        self.steps = 0
+        self.wait_s = 0.0
+        self.began = time.monotonic()
+        self.current = {"scene": None, "trajectory": None, "step": 0}
+        self.finished: list[dict] = []
+        self._stopping = False
+        self._pull_weights(force=True)
+
+    # ---- learner link ---------------------------------------------------------------------------
+    def _status(self) -> dict:
+        """The learner's status; retried while it restarts."""
+        while True:
+            try:
+                return self.link.status()
+            except Exception:  # the learner is restarting: wait for it
+                if self._stopping:
+                    raise StopRequested() from None
+                time.sleep(0.5)
+
+    def _pull_weights(self, force: bool = False, status: dict | None = None) -> dict:
+        status = status or self._status()
+        if force or status["version"] > self.explorer.weights_version:
+            try:
+                version, weights = self.link.weights()
+            except Exception as error:             # learner gone meanwhile: next step
+                self.pull_failures += 1
+                print(f"explorer {self.explorer_id}: could not fetch weights: {error!r}", file=sys.stderr)
+                return status
+            if force or version > self.explorer.weights_version:
+                self.explorer.load_weights(weights, version)
+        self.versions_used.add(self.explorer.weights_version)
+        return status
+
+    def _on_step(self, record) -> None:
+        self.steps += 1
+        self.current["step"] = record.step + 1
+        self.versions_used.add(int(record.weights_version))
+        fault = self.spec.fault
+        if fault and int(fault.get("explorer", -1)) == self.explorer_id and self.steps == int(fault["after_steps"]):
+            marker = Path(self.spec.run_dir) / f".fault_explorer_{self.explorer_id}"
+            if not marker.exists():
+                marker.write_text("killed once by fault injection\n")
+                os._exit(17)
+        if self._stopping:
+            raise StopRequested()
+        status = self._pull_weights(status=self._status())
+        began = time.monotonic()
+        while not status["may_insert"]:
+            if self._stopping:
+                raise StopRequested()
+            time.sleep(0.05)
+            status = self._status()
+        self.wait_s += time.monotonic() - began
+
+    # ---- trajectories ---------------------------------------------------------------------------
+    def _scene(self, index: int):
+        if index not in self._scenes:
+            from scenes.scene import build_scene, scene_mesh_for
+
+            config = self.spec.scenes.scenes[index]
+            self._scenes = {index: build_scene(scene_mesh_for(config), config, self.spec.scenes.camera, config.name)}
+            self._points = {}
+        return self._scenes[index]
+
+    def run(self, trajectories: int | None) -> list[dict]:
+        """Fly `trajectories` trajectories (None: until stop()); returns their summaries."""
+        done = []
+        while (trajectories is None or len(done) < trajectories) and not self._stopping:
+            number = self.writer.next_trajectory
+            scene_index = self.share[number % len(self.share)]
+            scene = self._scene(scene_index)
+            start = int(scene.start_poses[(number // len(self.share)) % len(scene.start_poses)])
+            seed = int(np.random.SeedSequence([self.spec.seed, self.explorer_id, number]).generate_state(1)[0])
+            self.current = {"scene": scene.name, "trajectory": number, "step": 0}
+            began, steps_before, wait_before = time.monotonic(), self.steps, self.wait_s
+            versions_before = set(self.versions_used)
+            self.versions_used = set()
+            try:
+                result = self.explorer.run(scene, start, seed, trajectory=number)
+            except StopRequested:
+                self.writer.flush()
+                self.versions_used |= versions_before
+                break
+            seconds = time.monotonic() - began
+            summary = {"explorer": self.explorer_id, "trajectory": number, "scene": scene.name,
+                       "scene_index": scene_index, "start_pose": start, "seed": seed,
+                       "steps": self.steps - steps_before, "seconds": seconds,
+                       "steps_per_s": (self.steps - steps_before) / max(seconds, 1e-9),
+                       "wait_s": self.wait_s - wait_before,
+                       "weights_versions": sorted(self.versions_used),
+                       "pose_indices": result.pose_indices.tolist()}
+            self.versions_used |= versions_before
+            if self.spec.coverage is not None:
+                summary.update(self._coverage(scene, scene_index, result.pose_indices))
+            self.finished.append(summary)
+            done.append(summary)
+        self.writer.flush()
+        return done
+
+    def _coverage(self, scene, scene_index: int, pose_indices) -> dict:
+        """Ground-truth coverage after each pose frame (logged only, never trained on)."""
+        from evaluation.coverage import CoverageLengths, CoverageTracker
+        from evaluation.metrics import auc
+        from evaluation.surface_points import sample_surface_points
+
+        config = self.spec.coverage
+        if scene_index not in self._points:
+            seed = int(np.random.SeedSequence([self.spec.seed, scene_index]).generate_state(1)[0])
+            self._points[scene_index] = sample_surface_points(scene.surface_triangles(), scene.box,
+                                                              config.n_points, seed, inside=scene.inside)
+        points = self._points[scene_index]
+        tracker = CoverageTracker(points.points, scene.K, CoverageLengths.from_config(config, scene.box.diagonal),
+                                  config.variant, points.outward)
+        curve = []
+        for pose in pose_indices:
+            frame = scene.render_pose(int(pose))
+            curve.append(tracker.add(frame.depth, frame.world_T_cam))
+        curve = np.asarray(curve)
+        return {"coverage": curve.tolist(), "auc": float(auc(curve))}
+
+    # ---- control and reporting --------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stopping = True
+
+    def progress(self) -> dict:
+        elapsed = max(time.monotonic() - self.began, 1e-9)
+        return {"explorer": self.explorer_id, **self.current, "steps_total": self.steps,
+                "steps_per_s": self.steps / elapsed, "version": self.explorer.weights_version,
+                "versions_used": sorted(self.versions_used), "wait_s": self.wait_s,
+                "finished": len(self.finished), "pull_failures": self.pull_failures, "pid": os.getpid()}
+
+    def close(self) -> None:
+        self.writer.close()
