@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import ray
-from ray.exceptions import GetTimeoutError, RayActorError
+from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError
 
 TRAJECTORY_FIELDS = ("explorer", "trajectory", "scene", "start_pose", "steps", "seconds", "steps_per_s",
                      "wait_s", "weights_versions", "auc", "final_coverage")
@@ -28,6 +28,7 @@ class Supervisor:
         self.progress: dict[int, dict] = {}
         self.status: dict = {}
         self.restarts = {"learner": 0, "explorers": {}}
+        self._pids: dict[int, set] = {}
         metrics = plan.run_dir / "metrics"
         (metrics / "coverage").mkdir(parents=True, exist_ok=True)
         self._csv_path = metrics / "trajectories.csv"
@@ -102,9 +103,11 @@ class Supervisor:
                 for summary in ray.get(ref):
                     self._record(summary)
                 del runs[i]
-            except RayActorError:
-                # The process died: Ray restarts the actor; it continues with its next trajectory.
-                self.restarts["explorers"][i] = self.restarts["explorers"].get(i, 0) + 1
+            except RayActorError as error:
+                # The process died (or is still restarting): Ray restarts the actor; it continues
+                # with its next trajectory. Restarts are counted by process ids (see _poll).
+                if isinstance(error, ActorUnavailableError):
+                    time.sleep(0.5)
                 done = sum(1 for (e, _) in self.trajectories if e == i)
                 remaining = None if per_explorer is None else max(0, per_explorer - done)
                 if remaining == 0:
@@ -124,7 +127,10 @@ class Supervisor:
             except RayActorError:
                 continue
             if ref in refs:
-                self.progress[refs[ref]] = value
+                i = refs[ref]
+                self.progress[i] = value
+                self._pids.setdefault(i, set()).add(value["pid"])
+                self.restarts["explorers"][i] = len(self._pids[i]) - 1
             elif ref in refs_finished:
                 for summary in value:
                     self._record(summary)
@@ -133,8 +139,9 @@ class Supervisor:
                 self.status = ray.get(status_ref)
             except RayActorError:
                 self.status = {**self.status, "restarting": True}
-                self.restarts["learner"] += 1
                 return
+            self._pids.setdefault("learner", set()).add(self.status["pid"])
+            self.restarts["learner"] = len(self._pids["learner"]) - 1
             if not self.status.get("started"):
                 learner.start.remote()     # a restarted learner (restored from its checkpoint)
 

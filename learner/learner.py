@@ -140,10 +140,11 @@ class Learner:
             self.on_update(result, self)
         return result
 
-    def train_step(self, inserts: int) -> UpdateResult | None:
+    def train_step(self, inserts: int, unavailable=()) -> UpdateResult | None:
         """The update the rate limiter asks for given `inserts` steps, or None if the
-        learner is ahead of the data (the caller waits)."""
-        name = self.limiter.next_network(self.updates, inserts)
+        learner is ahead of the data (the caller waits). `unavailable`: networks whose
+        kind has no item in the memory yet."""
+        name = self.limiter.next_network(self.updates, inserts, unavailable)
         return None if name is None else self.update(name)
 
     def explorers_may_insert(self, inserts: int) -> bool:

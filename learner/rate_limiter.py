@@ -37,12 +37,13 @@ class SamplesPerInsert:
     def learner_may_update(self, name: str, updates: int, inserts: int) -> bool:
         return self.owed(name, updates, inserts) > 0
 
-    def next_network(self, updates: Mapping[str, int], inserts: int) -> str | None:
+    def next_network(self, updates: Mapping[str, int], inserts: int, exclude=()) -> str | None:
         """The network furthest behind its target (relative to its ratio), or None if none
-        is owed an update (the learner waits for data)."""
+        is owed an update (the learner waits for data). `exclude`: networks that cannot
+        be sampled yet (e.g. no complete depth window in the memory)."""
         best, best_lag = None, 0.0
         for name, ratio in self.ratios.items():
-            if ratio <= 0:
+            if ratio <= 0 or name in exclude:
                 continue
             lag = self.owed(name, updates.get(name, 0), inserts) / ratio
             if lag > best_lag:

@@ -6,6 +6,7 @@ learner/actor.py makes it a Ray actor; task=replay and tests use it directly.
 from __future__ import annotations
 
 import csv
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -131,7 +132,7 @@ class LearnerService:
                 self.inserts = self.learner.sampler.inserted_steps()
                 try:
                     with self._lock:
-                        result = self.learner.train_step(self.inserts)
+                        result = self.learner.train_step(self.inserts, self._unavailable())
                 except SampleTimeout:
                     result = None            # not enough committed frames for a window yet
                 if result is None:
@@ -148,6 +149,16 @@ class LearnerService:
             import traceback
 
             self.error = f"{error!r}\n{traceback.format_exc()}"
+
+    def _unavailable(self) -> set[str]:
+        """Kinds with no item in the memory yet (a depth window needs m + 2 frames of one slot)."""
+        from memory_store.batch import item_count
+
+        sampler = self.learner.sampler
+        views = sampler.committed_views()
+        frames = self.store.settings.frames_per_step
+        return {name for name, kind in sampler.kinds.items()
+                if not any(item_count(kind, v.committed, frames) > 0 for v in views)}
 
     def stop(self) -> dict:
         """Stop training, write the final checkpoint, return the summary."""
@@ -166,6 +177,8 @@ class LearnerService:
     def status(self) -> dict:
         learner = self.learner
         elapsed = max(time.monotonic() - self.began, 1e-9)
+        # Fresh, not the training thread's last look: it may be busy in a long update.
+        self.inserts = max(self.inserts, learner.sampler.inserted_steps())
         return {
             "version": learner.version, "updates": dict(learner.updates), "total_updates": learner.total_updates,
             "last_loss": dict(learner.last_loss), "inserts": int(self.inserts),
@@ -174,7 +187,7 @@ class LearnerService:
             "updates_per_s": (learner.total_updates - self.updates_at_start) / elapsed,
             "waiting_s": self.waiting_s, "started": self._thread is not None,
             "caught_up": self.caught_up, "restored": self.restored, "error": self.error,
-            "memory_bytes": None,
+            "pid": os.getpid(),
         }
 
     def weights(self) -> tuple[int, dict]:

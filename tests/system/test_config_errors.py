@@ -7,7 +7,7 @@ import pytest
 
 from launch import EXIT_BAD_CONFIG, dispatch
 
-from conftest import ROOT, compose_config
+from system_config import ROOT, compose_config
 
 
 @pytest.mark.parametrize("override, key", [("workers=0", "workers"), ("replay.depth=-1", "replay.depth"),

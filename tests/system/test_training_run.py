@@ -1,0 +1,148 @@
+"""End-to-end runs of launch.py's train task on the tiny preset with a real local Ray: a smoke
+run with 2 explorers, its resume, a sweep, and an explorer killed mid-run."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from launch import dispatch
+from memory_store import MemoryStore, check
+
+from system_config import ROOT, compose_config
+
+TINY = ("preset=tiny", "train.progress=false", "budget.trajectories=1", "budget.minutes=null")
+STEPS = 5
+
+
+@pytest.fixture(scope="module")
+def smoke_run(ray_session, tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("smoke")
+    cfg = compose_config(*TINY, "workers=2", f"explorer.steps={STEPS}", "replay=light",
+                         "learner.publish_every=2", "learner.checkpoint_every=4", f"run_dir={run_dir}")
+    assert dispatch(cfg) == 0
+    return run_dir, json.loads((run_dir / "summary.json").read_text())
+
+
+def test_both_explorers_commit_and_the_learner_replays_per_insert(smoke_run):
+    run_dir, summary = smoke_run
+    store = MemoryStore.open(run_dir / "memory.zarr", read_only=True)
+    stats = store.stats()
+    assert sorted(stats) == [0, 1]
+    assert all(s.inserted_steps == STEPS for s in stats.values())
+    inserts = summary["inserted_steps"]
+    assert inserts == 2 * STEPS
+    # replay=light: one update of each network per inserted step; drained at the end.
+    assert summary["learner"]["updates"] == {"depth": inserts, "occupancy": inserts, "coverage": inserts}
+    rows = list(csv.DictReader(open(run_dir / "metrics" / "learner.csv")))
+    assert len(rows) == 3 * inserts
+    # While running, the learner never got ahead of the data: update u of a network came
+    # after at least u inserts.
+    assert all(int(r["update"]) <= int(r["inserts"]) for r in rows)
+    assert check(str(run_dir / "memory.zarr")).ok
+
+
+def test_weights_versions_advance_and_reach_every_explorer(smoke_run):
+    run_dir, summary = smoke_run
+    assert summary["learner"]["version"] == (3 * summary["inserted_steps"]) // 2     # publish_every=2
+    for explorer in (0, 1):
+        versions = set()
+        for t in summary["trajectories"]:
+            if t["explorer"] == explorer:
+                versions |= set(t["weights_versions"])
+        assert len(versions) >= 2, (explorer, versions)
+    store = MemoryStore.open(run_dir / "memory.zarr", read_only=True)
+    from workers.step_record import read_step
+    for explorer in (0, 1):
+        recorded = [read_step(store, explorer, 0, s).weights_version for s in range(STEPS)]
+        assert recorded == sorted(recorded) and recorded[-1] > 0
+
+
+def test_checkpoint_reloads_to_identical_weights(smoke_run):
+    from learner.checkpoint import load_checkpoint
+    from learner.config import LearnerConfig
+    from learner.learner import Learner
+    from learner.replay import replay_settings
+    from models.config import ModelsConfig
+    from scenes.config import CameraConfig
+    from workers.config import ExplorerConfig
+    from workers.networks import Networks
+    from omegaconf import OmegaConf
+
+    run_dir, summary = smoke_run
+    path = run_dir / "checkpoints" / "latest.pt"
+    state = load_checkpoint(path)
+    assert state["version"] == summary["learner"]["version"]
+    assert state["updates"] == summary["learner"]["updates"]
+    plain = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml"))
+    models = ModelsConfig.from_cfg(plain)
+    settings = replay_settings(ExplorerConfig.from_cfg(plain), models, CameraConfig.from_dict(plain["camera"]), None)
+    learner = Learner(LearnerConfig.from_cfg(plain), settings, None, seed=99)
+    learner.restore(path)
+    evaluated = Networks.load(path, models)          # what task=evaluate would load
+    for name in ("depth", "occupancy", "coverage"):
+        for mine, theirs in ((learner.weights()[name], state["models"][name]),
+                             (getattr(evaluated, name).state_dict(), state["models"][name])):
+            assert mine.keys() == theirs.keys() and all(torch.equal(mine[k], theirs[k]) for k in mine)
+    fresh = Networks.fresh(models, 0).occupancy.state_dict()
+    assert any(not torch.equal(fresh[k], state["models"]["occupancy"][k]) for k in fresh)
+
+
+def test_training_trajectories_log_a_ground_truth_coverage_curve(smoke_run):
+    run_dir, summary = smoke_run
+    files = sorted((run_dir / "metrics" / "coverage").glob("*.json"))
+    assert len(files) == 2
+    for f in files:
+        curve = np.array(json.loads(f.read_text())["coverage"])
+        assert curve.shape == (STEPS + 1,)
+        assert np.all(np.diff(curve) >= 0) and 0 < curve[-1] <= 1
+        assert json.loads(f.read_text())["auc"] == pytest.approx(curve.mean())
+
+
+def test_resume_continues_counters_and_memory(smoke_run):
+    run_dir, before = smoke_run
+    cfg = compose_config(*TINY, f"resume={run_dir}", "workers=2")
+    assert dispatch(cfg) == 0
+    after = json.loads((run_dir / "summary.json").read_text())
+    assert after["inserted_steps_before"] == before["inserted_steps"]
+    assert after["inserted_steps"] == 2 * before["inserted_steps"]
+    assert after["learner"]["updates"] == {n: after["inserted_steps"] for n in ("depth", "occupancy", "coverage")}
+    assert after["learner"]["version"] > before["learner"]["version"]
+    assert sorted((t["explorer"], t["trajectory"]) for t in after["trajectories"]) == [(0, 1), (1, 1)]
+    rows = list(csv.DictReader(open(run_dir / "metrics" / "learner.csv")))
+    depth = [int(r["update"]) for r in rows if r["network"] == "depth"]
+    assert depth == list(range(1, after["inserted_steps"] + 1))
+    assert check(str(run_dir / "memory.zarr")).ok
+
+
+def test_a_killed_explorer_is_restarted_and_the_store_checks_clean(ray_session, tmp_path):
+    cfg = compose_config(*TINY, "workers=2", "explorer.steps=4", "replay=frozen", "train.log_coverage=false",
+                         "fault={explorer: 1, after_steps: 2}", f"run_dir={tmp_path}")
+    assert dispatch(cfg) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["restarts"]["explorers"] == {"0": 0, "1": 1}
+    assert (tmp_path / ".fault_explorer_1").exists()
+    report = check(str(tmp_path / "memory.zarr"))
+    assert report.ok, report
+    store = MemoryStore.open(tmp_path / "memory.zarr", read_only=True)
+    table = store.read_commit_table(1)
+    from memory_store import layout
+    slots = {int(row[layout.TRAJECTORY]): row for row in table[:-1] if row[layout.TRAJECTORY] >= 0}
+    assert 1 <= slots[0][layout.COMMITTED] <= 2 and not slots[0][layout.COMPLETE]   # cut, readable
+    assert slots[1][layout.COMMITTED] == 4 and slots[1][layout.COMPLETE]            # the next one, whole
+    assert sorted((t["explorer"], t["trajectory"]) for t in summary["trajectories"]) == [(0, 0), (1, 1)]
+
+
+def test_a_two_job_sweep_runs_both(tmp_path):
+    run = subprocess.run([sys.executable, "launch.py", "-m", "preset=tiny", "workers=1", "explorer.steps=2",
+                          "train.progress=false", "train.log_coverage=false", "budget.trajectories=1",
+                          "replay.depth=0,1", "replay.occupancy=0", "replay.coverage=0", "ray.num_cpus=2",
+                          f"hydra.sweep.dir={tmp_path}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    summaries = {json.loads((tmp_path / str(job) / "summary.json").read_text())["learner"]["updates"]["depth"]
+                 for job in (0, 1)}
+    assert summaries == {0, 2}
