@@ -13,6 +13,7 @@ import csv
 import json
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,16 +123,24 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                       resumed=resumed)
 
 
-def open_memory(plan: SystemPlan, must_exist: bool):
-    """The run's memory: created on a first run, opened (and checked to match) otherwise."""
+def open_memory(plan: SystemPlan, task: str):
+    """The run's memory: created on a first run, opened (and checked to match the explorer
+    config) on a resume; for task=replay any MACARONS memory whose images have the camera's size."""
     from memory_store import MemoryStore
     from workers.step_record import explorer_schema, macarons_store_settings
 
     spec = plan.explorer
     camera = spec.scenes.camera
+    if task == "replay":
+        store = MemoryStore.open(plan.memory_url, read_only=True)
+        size = list(store.settings.shaping.get("image_size", []))
+        if size != [camera.width, camera.height]:
+            raise ConfigError("camera", f"the memory {plan.memory_url} holds {size} (width, height) images, "
+                                        f"the camera renders {[camera.width, camera.height]}")
+        return store
     schema = explorer_schema(spec.explorer, spec.models, camera.height, camera.width)
     settings = macarons_store_settings(spec.explorer, camera.height, camera.width, spec.memory.slots_per_explorer)
-    if must_exist:
+    if plan.resumed:
         return MemoryStore.open(plan.memory_url, schema, settings)
     return MemoryStore.open_or_create(plan.memory_url, schema, settings)
 
@@ -156,12 +165,18 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> None:
     plan.run_dir.mkdir(parents=True, exist_ok=True)
     (plan.run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
     try:
-        store = open_memory(plan, must_exist=(task == "replay" or plan.resumed))
+        store = open_memory(plan, task)
     except MemoryStoreError as error:
         raise ConfigError("memory.url", str(error)) from error
     inserted_before = _inserted(store)
+    import signal
+
     import ray
 
+    # Ctrl-C must reach the supervisor (a background shell start ignores SIGINT otherwise);
+    # it then stops the run cleanly with a final checkpoint.
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     # A Ray already running in this process (tests, notebooks) is used and left running.
     owned = not ray.is_initialized()
     if owned and plan.ray_address:

@@ -64,6 +64,8 @@ class MetricsLog:
                             version, inserts])
         if self._board is not None and result.loss is not None:
             self._board.add_scalar(f"loss/{result.network}", result.loss, result.update)
+        if result.update % 10 == 0:
+            self._file.flush()
 
     def flush(self) -> None:
         self._file.flush()

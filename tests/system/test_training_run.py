@@ -146,3 +146,16 @@ def test_a_two_job_sweep_runs_both(tmp_path):
     summaries = {json.loads((tmp_path / str(job) / "summary.json").read_text())["learner"]["updates"]["depth"]
                  for job in (0, 1)}
     assert summaries == {0, 2}
+
+
+def test_replay_task_trains_the_learner_alone_on_an_existing_memory(smoke_run, tmp_path):
+    run_dir, _ = smoke_run
+    inserted = sum(s.inserted_steps for s in MemoryStore.open(run_dir / "memory.zarr", read_only=True).stats().values())
+    cfg = compose_config("preset=tiny", "task=replay", "train.progress=false", "replay.depth=2",
+                         f"memory.url={run_dir / 'memory.zarr'}", f"run_dir={tmp_path}")
+    assert dispatch(cfg) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["reason"] == "memory replayed" and summary["trajectories"] == []
+    assert summary["learner"]["updates"] == {"depth": 2 * inserted, "occupancy": inserted, "coverage": inserted}
+    assert (tmp_path / "checkpoints" / "latest.pt").is_file()
+    assert summary["inserted_steps"] == inserted        # nothing was written to the memory
