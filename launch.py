@@ -58,10 +58,15 @@ def evaluate_task(cfg: DictConfig) -> None:
     run_task(scenes_config, config, run_dir)
 
 
+# The objective of the last training job (mean ground-truth AUC of its last trajectories),
+# returned by main() so that a Hydra sweeper (e.g. Optuna) can optimise it.
+LAST_OBJECTIVE: dict = {}
+
+
 def train_task(cfg: DictConfig) -> None:
     from launch_train import train_task as run
 
-    run(cfg)
+    LAST_OBJECTIVE["value"] = run(cfg).get("objective")
 
 
 def replay_task(cfg: DictConfig) -> None:
@@ -94,10 +99,12 @@ def dispatch(cfg: DictConfig) -> int:
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
-def main(cfg: DictConfig) -> None:
+def main(cfg: DictConfig):
+    LAST_OBJECTIVE.clear()
     status = dispatch(cfg)
     if status:
         raise SystemExit(status)
+    return LAST_OBJECTIVE.get("value")
 
 
 if __name__ == "__main__":

@@ -145,21 +145,22 @@ def open_memory(plan: SystemPlan, task: str):
     return MemoryStore.open_or_create(plan.memory_url, schema, settings)
 
 
-def train_task(cfg) -> None:
+def train_task(cfg) -> dict:
+    """Run training; returns the summary (also written to <run_dir>/summary.json)."""
     plain, run_dir, resumed = resolved_config(cfg)
     plan = plan_of(plain, run_dir, resumed, "train")
-    _run(plan, plain, "train")
+    return _run(plan, plain, "train")
 
 
-def replay_task(cfg) -> None:
+def replay_task(cfg) -> dict:
     plain, run_dir, resumed = resolved_config(cfg)
     if not (plain.get("memory") or {}).get("url") and not resumed:
         raise ConfigError("memory.url", "task=replay needs an existing memory: memory.url=<path to memory.zarr>")
     plan = plan_of(plain, run_dir, resumed, "replay")
-    _run(plan, plain, "replay")
+    return _run(plan, plain, "replay")
 
 
-def _run(plan: SystemPlan, plain: dict, task: str) -> None:
+def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
     from memory_store.errors import MemoryStoreError
 
     plan.run_dir.mkdir(parents=True, exist_ok=True)
@@ -169,6 +170,14 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> None:
     except MemoryStoreError as error:
         raise ConfigError("memory.url", str(error)) from error
     inserted_before = _inserted(store)
+    checkpoint = plan.run_dir / "checkpoints" / "latest.pt"
+    if checkpoint.exists():
+        from learner.checkpoint import CheckpointError, load_checkpoint
+
+        try:
+            load_checkpoint(checkpoint)
+        except CheckpointError as error:
+            raise ConfigError("resume", f"the run's learner checkpoint cannot be continued: {error}") from error
     import signal
 
     import ray
@@ -192,8 +201,11 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> None:
             ray.shutdown()
     summary["inserted_steps_before"] = inserted_before
     summary["inserted_steps"] = _inserted(store)
+    aucs = [t["auc"] for t in summary["trajectories"] if t.get("auc") is not None]
+    summary["objective"] = float(sum(aucs[-plan.workers:]) / len(aucs[-plan.workers:])) if aucs else None
     (plan.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     _print_summary(summary, plan)
+    return summary
 
 
 def _inserted(store) -> int:

@@ -95,8 +95,10 @@ class LearnerService:
         self.restored = self.learner.latest_checkpoint() is not None
         if self.restored:
             self.learner.restore(self.checkpoint_dir / "latest.pt")
-        elif not spec.config.replay.frozen or spec.config.initialisation.iterations:
-            self.learner.initialise()
+        else:
+            # Frozen replay keeps the weights as they are: no initialisation either.
+            if not spec.config.replay.frozen:
+                self.learner.initialise()
             self.learner.save()
         # A restarted learner must not redraw the batches it already trained on.
         sampler_seed = [spec.seed, self.learner.total_updates]

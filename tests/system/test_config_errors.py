@@ -35,3 +35,15 @@ def test_unknown_scene_is_refused_by_the_command_line(tmp_path):
     assert run.returncode != 0
     assert "scene/atlantis" in run.stderr
     assert not (tmp_path / "memory.zarr").exists()
+
+
+def test_a_damaged_checkpoint_is_refused_before_ray(tmp_path, capsys):
+    import ray
+
+    first = compose_config("preset=tiny", f"run_dir={tmp_path}", "workers=1")
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "latest.pt").write_bytes(b"garbage")
+    assert dispatch(first) == EXIT_BAD_CONFIG
+    assert "latest.pt" in capsys.readouterr().err
+    assert not ray.is_initialized()
+    assert (tmp_path / "checkpoints" / "latest.pt").read_bytes() == b"garbage"     # left as it was
