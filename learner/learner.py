@@ -17,7 +17,7 @@ from learner.checkpoint import LATEST, load_checkpoint, save_checkpoint
 from learner.config import NETWORKS, LearnerConfig
 from learner.initialisation import cube_histories, cube_scene
 from learner.rate_limiter import SamplesPerInsert
-from learner.replay import LOSSES, ReplaySettings, sampling_kinds
+from learner.replay import LOSSES, ReplaySettings, newest_occupancy_targets, sampling_kinds, with_arrays
 from learner.schedule import make_optimiser
 from models.camera_history import encode_history
 from models.candidate_gains import candidate_gains
@@ -120,6 +120,8 @@ class Learner:
             raise RuntimeError("this learner has no memory to replay")
         began = time.perf_counter()
         batch = self.sampler.sample(name, self.config.batch[name])
+        if name == "occupancy":
+            batch = with_arrays(batch, query_occupancy=newest_occupancy_targets(self.sampler.store, batch))
         loss = LOSSES[name](getattr(self.networks, name), batch, self.settings, self.generator)
         if loss is not None:
             self._step(name, loss)

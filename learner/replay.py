@@ -170,3 +170,34 @@ def replay_settings(explorer, models, camera, augmentation: AugmentationConfig |
                           K=intrinsics(camera.height, camera.width, camera.fov_deg),
                           sources=models.depth.num_sources, sensor_range=explorer.sensor_range,
                           models=models, augmentation=augmentation)
+
+
+def newest_occupancy_targets(store, batch: Batch) -> np.ndarray:
+    """(B, Q) uint8 occupancy targets of an occupancy batch's queries as carved by the newest
+    committed step of their trajectory (paper: stored points' values are updated as the
+    camera sees more); an item whose slot was reused meanwhile, or whose query was never
+    carved, keeps the target stored with its step."""
+    from memory_store import layout
+
+    targets = np.array(batch.arrays["query_occupancy"], dtype=np.uint8, copy=True)
+    ids = batch.ids
+    for i in range(batch.size):
+        explorer, slot = int(ids.explorer_id[i]), int(ids.slot[i])
+        table = store.read_commit_table(explorer)
+        committed = int(table[slot, layout.COMMITTED])
+        if int(table[slot, layout.GENERATION]) != int(ids.generation[i]) or committed <= int(ids.step[i]) + 1:
+            continue
+        prefix = f"{layout.explorer_name(explorer)}/{layout.slot_name(slot)}"
+        carving = store.open_array(f"{prefix}/proxy_carving")[committed - 1]
+        if int(store.read_commit_table(explorer)[slot, layout.GENERATION]) != int(ids.generation[i]):
+            continue                                   # reused while reading (seqlock)
+        count = int(batch.arrays["query_count"][i][0])
+        index = np.asarray(batch.arrays["query_index"][i][:count], dtype=np.int64)
+        state = carving[index]
+        targets[i, :count] = np.where(state == 0, targets[i, :count], (state == 2).astype(np.uint8))
+    return targets
+
+
+def with_arrays(batch: Batch, **arrays) -> Batch:
+    """The batch with some arrays replaced."""
+    return Batch(kind=batch.kind, arrays={**batch.arrays, **arrays}, ragged=batch.ragged, ids=batch.ids)

@@ -119,3 +119,23 @@ def test_cube_initialisation_has_perfect_targets_and_lowers_the_occupancy_loss(t
     assert len(losses) == 12 and learner.initialised
     first, last = np.mean([l[0] for l in losses[:3]]), np.mean([l[0] for l in losses[-3:]])
     assert last < first
+
+
+def test_occupancy_targets_follow_the_newest_carving_of_the_trajectory(tiny_memory):
+    from learner.replay import newest_occupancy_targets
+
+    config, settings, sampler, store = _setup(tiny_memory)
+    newest = read_step(store, 0, 0, 2)
+    changed = 0
+    for step in range(2):
+        batch = sampler.read("occupancy", 0, 0, step)
+        record = read_step(store, 0, 0, step)
+        count = int(record.query_count[0])
+        targets = newest_occupancy_targets(store, batch)[0, :count]
+        carving = newest.proxy_carving[record.query_index[:count]]
+        expected = np.where(carving == 0, record.query_occupancy[:count], (carving == 2).astype(np.uint8))
+        np.testing.assert_array_equal(targets, expected)
+        changed += int(np.sum(targets != record.query_occupancy[:count]))
+    last = sampler.read("occupancy", 0, 0, 2)
+    np.testing.assert_array_equal(newest_occupancy_targets(store, last)[0], last.arrays["query_occupancy"][0])
+    assert changed > 0          # the newest step did revise some earlier targets
