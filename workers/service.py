@@ -117,14 +117,18 @@ class ExplorerService:
                 os._exit(17)
         if self._stopping:
             raise StopRequested()
-        status = self._pull_weights(status=self._status())
+        status = self._status()
         began = time.monotonic()
+        waited = False
         while not status["may_insert"]:
             if self._stopping:
                 raise StopRequested()
             time.sleep(0.05)
             status = self._status()
+            waited = True
         self.wait_s += time.monotonic() - began
+        # After a wait the learner has caught up: fly the next step with its newest weights.
+        self._pull_weights(status=self._status() if waited else status)
 
     # ---- trajectories ---------------------------------------------------------------------------
     def _scene(self, index: int):
