@@ -103,19 +103,27 @@ def _camera_frame(world_T_cam: np.ndarray, points: np.ndarray):
     return (points - centre) @ rotation, centre
 
 
-def visible_by_ray(points, world_T_cam, K, height, width, sensor_range, tolerance, intersector,
-                   outward=None):
-    """(N,) bool: in the image, 0 < z <= range, facing the camera (when outward
-    normals are given), and the first surface hit on the ray from the camera
-    centre towards the point is at most ``tolerance`` nearer than the point."""
+def _in_image(points, world_T_cam, K, height, width, sensor_range, outward=None):
+    """Pixel coordinates (u, v) and z of each point, and which project into the image
+    within 0 < z <= range (facing the camera, when outward normals are given)."""
     local, centre = _camera_frame(world_T_cam, points)
     z = local[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         u = K[0, 0] * local[:, 0] / z + K[0, 2]
         v = K[1, 1] * local[:, 1] / z + K[1, 2]
-    candidate = (z > 0) & (z <= sensor_range) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    ok = (z > 0) & (z <= sensor_range) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
     if outward is not None:
-        candidate &= np.sum(outward * (centre - points), axis=1) >= 0
+        ok &= np.sum(outward * (centre - points), axis=1) >= 0
+    return u, v, z, ok
+
+
+def visible_by_ray(points, world_T_cam, K, height, width, sensor_range, tolerance, intersector,
+                   outward=None):
+    """(N,) bool: in the image, 0 < z <= range, facing the camera (when outward
+    normals are given), and the first surface hit on the ray from the camera
+    centre towards the point is at most ``tolerance`` nearer than the point."""
+    u, v, z, candidate = _in_image(points, world_T_cam, K, height, width, sensor_range, outward)
+    centre = world_T_cam[:3, 3]
     index = np.flatnonzero(candidate)
     visible = np.zeros(len(points), dtype=bool)
     if len(index) == 0:
@@ -171,13 +179,7 @@ def visible_in_depth(points, outward, depth, world_T_cam, K, sensor_range, toler
     pixel_slack x local slope; a pixel that missed defers to its hit
     neighbours (2 x 2 around the point)."""
     height, width = depth.shape
-    local, centre = _camera_frame(world_T_cam, points)
-    z = local[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * local[:, 0] / z + K[0, 2]
-        v = K[1, 1] * local[:, 1] / z + K[1, 2]
-    ok = (z > 0) & (z <= sensor_range) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-    ok &= np.sum(outward * (centre - points), axis=1) >= 0
+    u, v, z, ok = _in_image(points, world_T_cam, K, height, width, sensor_range, outward)
     index = np.flatnonzero(ok)
     col, row = np.floor(u[index]).astype(int), np.floor(v[index]).astype(int)
     surface = depth[row, col]

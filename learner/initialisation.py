@@ -20,7 +20,7 @@ import trimesh
 
 from learner.config import InitialisationConfig
 from models.camera_history import empty_history, update_history
-from scenes.camera import world_T_cam_from_pose
+from scenes.camera import project, world_T_cam_from_pose
 
 BOX_HALF = 0.5 / np.sqrt(3.0)  # the box [-h, h]^3 has diagonal 1
 
@@ -47,12 +47,8 @@ class CubeScene:
 
 def _visible(mesh: trimesh.Trimesh, points: np.ndarray, world_T_cam: np.ndarray, K: np.ndarray,
              height: int, width: int, max_depth: float) -> np.ndarray:
-    cam_T_world = np.linalg.inv(world_T_cam)
-    local = points @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]
-    z = local[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * local[:, 0] / z + K[0, 2]
-        v = K[1, 1] * local[:, 1] / z + K[1, 2]
+    uv, z = project(points, world_T_cam, K)
+    u, v = uv[:, 0], uv[:, 1]
     seen = (z > 1e-6) & (z <= max_depth) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
     index = np.flatnonzero(seen)
     if len(index):

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes.camera import invert_rigid
+from scenes.camera import project
 
 
 @dataclass(frozen=True)
@@ -43,13 +43,10 @@ def view_points(points_world: np.ndarray, depth: np.ndarray, world_T_cam: np.nda
     some far depth, and trusting it would carve the sky into matter.
     """
     height, width = depth.shape
-    cam_T_world = invert_rigid(world_T_cam)
-    points_cam = points_world @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]
-    z = points_cam[:, 2]
+    uv, z = project(points_world, world_T_cam, K)
     in_front = z > 1e-9
-    safe_z = np.where(in_front, z, 1.0)
-    u = K[0, 0] * points_cam[:, 0] / safe_z + K[0, 2]
-    v = K[1, 1] * points_cam[:, 1] / safe_z + K[1, 2]
+    u = np.where(in_front, uv[:, 0], -1.0)
+    v = np.where(in_front, uv[:, 1], -1.0)
     inside = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
     cols = np.clip(np.floor(u).astype(np.int64), 0, width - 1)
     rows = np.clip(np.floor(v).astype(np.int64), 0, height - 1)
