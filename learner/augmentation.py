@@ -1,4 +1,5 @@
-"""Data augmentation of replayed items, as in the paper: colour jitter and mirroring.
+"""Data augmentation of replayed items, as in the paper: colour jitter, mirroring, and
+rotations of the 3D inputs.
 
 Colour jitter draws one set of factors per item and applies it to every frame of the
 item (a depth window must stay photometrically consistent across its frames).
@@ -10,6 +11,15 @@ camera's x axis, keeping the frame right-handed). A point seen at pixel u is the
 seen at W - u, exactly, since the principal point is the image centre
 (scenes/camera.py). Camera-history bins (world directions, azimuth in [-180, 180))
 map sector a -> (A/2 - 1 - a) mod A under the mirror, exact for an even count A.
+
+Rotation turns the scene (points, surface, candidate cameras, camera directions in the
+histories) about the scene's up axis through the current camera's centre, while the
+current camera, whose view space the networks work in, stays: the networks then see
+the same scene turned by the angle. Occupancy and coverage gains are properties of the
+scene relative to its cameras, so the targets are unchanged. Folded into the view
+transform (cam_T_world' = cam_T_world R), every input follows exactly, the
+histories too: encode_history rotates the bin directions by cam_T_world' (a histogram
+turned off its grid stays a histogram of the turned directions, without re-binning).
 """
 
 from __future__ import annotations
@@ -52,6 +62,22 @@ def mirror_history_bins(elevation_bins: int, azimuth_bins: int) -> np.ndarray:
         for a in range(azimuth_bins):
             perm[e * azimuth_bins + a] = e * azimuth_bins + (azimuth_bins // 2 - 1 - a) % azimuth_bins
     return perm
+
+
+def turn_about_up(up: np.ndarray, angle: float, pivot: np.ndarray) -> np.ndarray:
+    """(4, 4) rigid transform turning space by `angle` (radians, right-handed about the unit
+    vector `up`) about the line through `pivot` (3,) along `up` (Rodrigues' formula)."""
+    axis = np.asarray(up, dtype=np.float64)
+    norm = float(np.linalg.norm(axis))
+    if not norm > 0:
+        raise ValueError(f"up must be a non-zero vector, got {up}")
+    axis = axis / norm
+    cross = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    rotation = np.eye(3) + math.sin(angle) * cross + (1 - math.cos(angle)) * cross @ cross
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    transform[:3, 3] = np.asarray(pivot, dtype=np.float64) - rotation @ np.asarray(pivot, dtype=np.float64)
+    return transform
 
 
 def jitter_factors(config: AugmentationConfig, generator: torch.Generator) -> torch.Tensor:

@@ -84,25 +84,29 @@ class ReplayConfig:
 
 @dataclass(frozen=True)
 class AugmentationConfig:
-    """Colour jitter ranges (brightness, contrast, saturation +-; hue +- in turns) and the
-    probability of mirroring a replayed item (image flip + consistent scene mirror)."""
+    """Colour jitter ranges (brightness, contrast, saturation +-; hue +- in turns), the
+    probability of mirroring a replayed item (image flip + consistent scene mirror) and the
+    probability of turning its 3D inputs about the scene's up axis by a uniform angle."""
 
     brightness: float = 0.2
     contrast: float = 0.2
     saturation: float = 0.2
     hue: float = 0.1
     mirror_probability: float = 0.5
+    rotation_probability: float = 0.5
 
     @classmethod
     def from_dict(cls, d) -> "AugmentationConfig":
         section = "learner.augmentation"
         d = _mapping(d, section)
-        _unknown(d, ("brightness", "contrast", "saturation", "hue", "mirror_probability"), section)
+        _unknown(d, ("brightness", "contrast", "saturation", "hue", "mirror_probability",
+                      "rotation_probability"), section)
         return cls(brightness=_float(d, "brightness", section, 0.2, 0, 1),
                    contrast=_float(d, "contrast", section, 0.2, 0, 1),
                    saturation=_float(d, "saturation", section, 0.2, 0, 1),
                    hue=_float(d, "hue", section, 0.1, 0, 0.5),
-                   mirror_probability=_float(d, "mirror_probability", section, 0.5, 0, 1))
+                   mirror_probability=_float(d, "mirror_probability", section, 0.5, 0, 1),
+                   rotation_probability=_float(d, "rotation_probability", section, 0.5, 0, 1))
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from learner.augmentation import (colour_jitter, flip_images, jitter_factors, mirror_history_bins,
-                                  mirror_points, mirror_world_T_cam)
+                                  mirror_points, mirror_world_T_cam, turn_about_up)
 from learner.config import AugmentationConfig
 from memory_store.batch import Batch, SamplingKind
 from models.camera_history import encode_history
@@ -42,10 +42,10 @@ def sampling_kinds(sources: int) -> dict[str, SamplingKind]:
     """The sampler kinds of the three networks (m previous frames + the next one for depth)."""
     return {
         "depth": SamplingKind("window", ("rgb", "world_T_cam"), previous=sources, following=1),
-        "occupancy": SamplingKind("step", ("proxy_xyz", "view_world_T_cam", "proxy_history", "query_index",
+        "occupancy": SamplingKind("step", ("proxy_xyz", "up", "view_world_T_cam", "proxy_history", "query_index",
                                            "query_count", "query_occupancy", "inputs_filtered_rows",
                                            "surface_xyz", "filtered_row")),
-        "coverage": SamplingKind("step", ("proxy_xyz", "proxy_occupancy", "proxy_history", "view_world_T_cam",
+        "coverage": SamplingKind("step", ("proxy_xyz", "up", "proxy_occupancy", "proxy_history", "view_world_T_cam",
                                           "coverage_world_T_cam", "coverage_target")),
     }
 
@@ -53,6 +53,25 @@ def sampling_kinds(sources: int) -> dict[str, SamplingKind]:
 def _mirrored(settings: ReplaySettings, generator: torch.Generator) -> bool:
     aug = settings.augmentation
     return aug is not None and float(torch.rand(1, generator=generator)) < aug.mirror_probability
+
+
+@dataclass(frozen=True)
+class SceneAugmentation:
+    """How one replayed item's 3D inputs are transformed: mirrored across x = 0, then turned
+    by `angle` radians about the scene's up axis through the current camera's centre."""
+
+    mirror: bool = False
+    angle: float = 0.0
+
+
+def draw_scene_augmentation(settings: ReplaySettings, generator: torch.Generator) -> SceneAugmentation:
+    aug = settings.augmentation
+    if aug is None:
+        return SceneAugmentation()
+    mirror = float(torch.rand(1, generator=generator)) < aug.mirror_probability
+    turn = float(torch.rand(1, generator=generator)) < aug.rotation_probability
+    angle = 2 * np.pi * float(torch.rand(1, generator=generator)) if turn else 0.0
+    return SceneAugmentation(mirror=mirror, angle=angle)
 
 
 def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: torch.Generator) -> torch.Tensor:
@@ -82,17 +101,24 @@ def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: to
                       cfg.ssim_weight, cfg.smoothness_weight).total
 
 
-def _view_inputs(proxy_xyz, history_packed, view_world_T_cam, settings: ReplaySettings, mirror: bool):
-    """Proxies in the view space of the step's camera and their history features there."""
+def _view_inputs(proxy_xyz, history_packed, view_world_T_cam, settings: ReplaySettings,
+                 augment: SceneAugmentation, up=None):
+    """Proxies in the view space of the step's camera and their history features there;
+    cam_T_world maps the (augmented) scene into that view space."""
     history_cfg = settings.models.history
     history = unpack_history(history_packed, history_cfg.num_bins)
     points = np.asarray(proxy_xyz, dtype=np.float64)
     view = np.asarray(view_world_T_cam, dtype=np.float64)
-    if mirror:
+    if augment.mirror:
         points, view = mirror_points(points), mirror_world_T_cam(view)
         history = history[:, torch.from_numpy(mirror_history_bins(history_cfg.elevation_bins,
                                                                   history_cfg.azimuth_bins))]
     cam_T_world = invert_rigid(view)
+    if augment.angle:
+        if up is None:
+            raise ValueError("turning replayed inputs needs the scene's up vector (slot array 'up')")
+        up = mirror_points(np.asarray(up, dtype=np.float64)) if augment.mirror else np.asarray(up, dtype=np.float64)
+        cam_T_world = cam_T_world @ turn_about_up(up, augment.angle, view[:3, 3])
     rotation = torch.from_numpy(cam_T_world[:3, :3].astype(np.float32))
     translation = torch.from_numpy(cam_T_world[:3, 3].astype(np.float32))
     query = torch.from_numpy(points.astype(np.float32)) @ rotation.T + translation
@@ -101,7 +127,8 @@ def _view_inputs(proxy_xyz, history_packed, view_world_T_cam, settings: ReplaySe
     return query, features, cam_T_world, rotation, translation
 
 
-def occupancy_item_inputs(batch: Batch, i: int, settings: ReplaySettings, mirror: bool):
+def occupancy_item_inputs(batch: Batch, i: int, settings: ReplaySettings,
+                          augment: SceneAugmentation = SceneAugmentation()):
     """(query (Q, 3), surface (S, 3), features (Q, n_sh), target (Q,)) of item i in the view
     space of its step, as the explorer had them at the step's start; None when the step
     has no query or S'_t was empty."""
@@ -112,9 +139,9 @@ def occupancy_item_inputs(batch: Batch, i: int, settings: ReplaySettings, mirror
     query_index = np.asarray(batch.arrays["query_index"][i][:count], dtype=np.int64)
     query, features, _, rotation, translation = _view_inputs(
         batch.arrays["proxy_xyz"][i][query_index], batch.arrays["proxy_history"][i][query_index],
-        batch.arrays["view_world_T_cam"][i], settings, mirror)
+        batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
     surface = np.asarray(batch.ragged["surface_xyz"].item(i)[filtered], dtype=np.float32)
-    if mirror:
+    if augment.mirror:
         surface = mirror_points(surface)
     surface = torch.from_numpy(surface) @ rotation.T + translation
     target = torch.from_numpy(np.asarray(batch.arrays["query_occupancy"][i][:count], dtype=np.float32))
@@ -128,7 +155,7 @@ def occupancy_replay_loss(net, batch: Batch, settings: ReplaySettings,
     and a surface."""
     losses = []
     for i in range(batch.size):
-        inputs = occupancy_item_inputs(batch, i, settings, _mirrored(settings, generator))
+        inputs = occupancy_item_inputs(batch, i, settings, draw_scene_augmentation(settings, generator))
         if inputs is None:
             continue
         query, surface, features, target = inputs
@@ -143,12 +170,12 @@ def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings, generator:
     losses = []
     K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32))
     for i in range(batch.size):
-        mirror = _mirrored(settings, generator)
+        augment = draw_scene_augmentation(settings, generator)
         proxies, features, cam_T_world, _, _ = _view_inputs(
             batch.arrays["proxy_xyz"][i], batch.arrays["proxy_history"][i],
-            batch.arrays["view_world_T_cam"][i], settings, mirror)
+            batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
         cameras = np.asarray(batch.arrays["coverage_world_T_cam"][i], dtype=np.float64)
-        if mirror:
+        if augment.mirror:
             cameras = mirror_world_T_cam(cameras)
         view_T_cameras = torch.from_numpy((cam_T_world @ cameras).astype(np.float32))
         occupancy = torch.from_numpy(np.asarray(batch.arrays["proxy_occupancy"][i], dtype=np.float32))

@@ -27,7 +27,8 @@ class Scene:
 
     name; mesh (SceneMesh, ground part included when added); box (region to
     reconstruct); camera_box (where camera positions live); pose_grid;
-    start_poses (S,) int64; height, width, fov_deg and K (3, 3) of every render.
+    start_poses (S,) int64; height, width, fov_deg and K (3, 3) of every render;
+    up_axis ("x", "y" or "z"), which the pose grid's elevations are measured from.
     """
 
     def __init__(self, name: str, mesh: SceneMesh, box: Box, camera_box: Box, pose_grid: PoseGrid,
@@ -45,6 +46,11 @@ class Scene:
         self.config = config
         self.geometry = geometry
         self.renderer = renderer
+
+    @property
+    def up_axis(self) -> str:
+        """Like the box, an input of the user (or the file's convention), not ground truth."""
+        return self.mesh.up_axis
 
     def render(self, world_T_cam: np.ndarray) -> Frame:
         """RGB, z-depth and hit mask seen from a pose, at the scene's image size."""

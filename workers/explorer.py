@@ -24,6 +24,7 @@ from scipy.spatial import cKDTree
 
 from memory_store.records import TrajectoryMeta
 from models.config import ModelsConfig
+from scenes.camera import up_vector
 from workers.config import ExplorerConfig
 from workers.depth_source import DepthSource, GroundTruthDepth, NetworkDepth
 from workers.margins import carving_margin
@@ -114,6 +115,7 @@ class Explorer:
             proxy_xyz=recon.proxies.points.astype(np.float32),
             box=np.stack([scene.box.minimum, scene.box.maximum]),
             scale=np.array([recon.scale]), K=np.asarray(scene.K, dtype=np.float64),
+            up=up_vector(scene.up_axis).astype(np.float32),
             rgb=first.rgb, depth=_depth16(first.depth, scene.height, scene.width),
             world_T_cam=first.world_T_cam.astype(np.float32))
         if self.writer is not None:

@@ -25,7 +25,7 @@ import numpy as np
 from memory_store.records import StepRecord as MemoryStepRecord
 from memory_store.schema import ArraySpec, Codec, Schema, StoreSettings
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: slot array "up"
 
 
 @dataclass(frozen=True)
@@ -112,6 +112,8 @@ class Trajectory0:
 
     proxy_xyz: (P, 3) float32; box: (2, 3) float64 scene box in world units;
     scale: (1,) float64 box diagonal (world = normalised * scale); K: (3, 3) float64;
+    up: (3,) float32 unit up vector of the scene in world axes (rotation augmentation turns
+    replayed 3D inputs about it);
     frame 0 (the start frame): rgb (H, W, 3) uint8, depth (H, W) float16, world_T_cam (4, 4) float32.
     """
 
@@ -119,12 +121,13 @@ class Trajectory0:
     box: np.ndarray
     scale: np.ndarray
     K: np.ndarray
+    up: np.ndarray
     rgb: np.ndarray
     depth: np.ndarray
     world_T_cam: np.ndarray
 
     def slot_arrays(self) -> dict:
-        return {"proxy_xyz": self.proxy_xyz, "box": self.box, "scale": self.scale, "K": self.K}
+        return {"proxy_xyz": self.proxy_xyz, "box": self.box, "scale": self.scale, "K": self.K, "up": self.up}
 
     def frame0(self) -> dict:
         return {"rgb": self.rgb, "depth": self.depth, "world_T_cam": self.world_T_cam}
@@ -141,6 +144,7 @@ def macarons_schema(height: int, width: int, frames_per_step: int, proxies: int,
         ArraySpec("box", "slot", (2, 3), "float64"),
         ArraySpec("scale", "slot", (1,), "float64"),
         ArraySpec("K", "slot", (3, 3), "float64"),
+        ArraySpec("up", "slot", (3,), "float32"),
         ArraySpec("rgb", "frame", (height, width, 3), "uint8", images),
         ArraySpec("depth", "frame", (height, width), "float16", Codec(compressor="zstd", level=3)),
         ArraySpec("world_T_cam", "frame", (4, 4), "float32"),

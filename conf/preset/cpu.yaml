@@ -109,5 +109,6 @@ learner:
   tolerance: 4
   publish_every: 10
   checkpoint_every: 200
-  augmentation: {brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.1, mirror_probability: 0.5}
+  augmentation: {brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.1, mirror_probability: 0.5,
+                 rotation_probability: 0.5}
   initialisation: {iterations: 50, cubes: 4, surface_points: 2000, proxies: 2000, cameras: 4, lr: 1.0e-3}

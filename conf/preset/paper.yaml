@@ -109,5 +109,6 @@ learner:
   tolerance: 10
   publish_every: 10
   checkpoint_every: 500
-  augmentation: {brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.1, mirror_probability: 0.5}
+  augmentation: {brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.1, mirror_probability: 0.5,
+                 rotation_probability: 0.5}
   initialisation: {iterations: 300, cubes: 4, surface_points: 10000, proxies: 10000, cameras: 8, lr: 1.0e-3}

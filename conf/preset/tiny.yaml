@@ -109,5 +109,6 @@ learner:
   tolerance: 2
   publish_every: 2
   checkpoint_every: 10
-  augmentation: {brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.1, mirror_probability: 0.5}
+  augmentation: {brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.1, mirror_probability: 0.5,
+                 rotation_probability: 0.5}
   initialisation: {iterations: 2, cubes: 3, surface_points: 500, proxies: 500, cameras: 3, lr: 1.0e-3}

@@ -7,8 +7,12 @@ import torch
 
 from learner.config import LearnerConfig
 from learner.learner import Learner
-from learner.replay import (coverage_replay_loss, depth_replay_loss, occupancy_item_inputs,
-                            replay_settings, sampling_kinds)
+from learner.augmentation import turn_about_up
+from learner.replay import (SceneAugmentation, coverage_replay_loss, depth_replay_loss, occupancy_item_inputs,
+                            replay_settings, sampling_kinds, with_arrays)
+from models.camera_history import encode_history
+from scenes.camera import invert_rigid
+from workers.proxies import unpack_history
 from memory_store import MemorySampler, MemoryStore
 from scenes.config import CameraConfig
 from workers.step_record import read_step
@@ -30,7 +34,7 @@ def test_occupancy_inputs_rebuilt_from_the_slot_are_the_explorers(tiny_memory):
     for step in range(3):
         batch = sampler.read("occupancy", 0, 0, step)
         record = read_step(store, 0, 0, step)
-        inputs = occupancy_item_inputs(batch, 0, settings, mirror=False)
+        inputs = occupancy_item_inputs(batch, 0, settings)
         seen = tiny_memory["captured"][step]
         if inputs is None:
             assert record.query_count[0] == 0 or record.inputs_filtered_rows[0] == 0
@@ -51,12 +55,56 @@ def test_occupancy_inputs_rebuilt_from_the_slot_are_the_explorers(tiny_memory):
 def test_mirrored_occupancy_inputs_are_the_mirror_image(tiny_memory):
     config, settings, sampler, _ = _setup(tiny_memory)
     batch = sampler.read("occupancy", 0, 0, 2)
-    plain = occupancy_item_inputs(batch, 0, settings, mirror=False)
-    mirrored = occupancy_item_inputs(batch, 0, settings, mirror=True)
+    plain = occupancy_item_inputs(batch, 0, settings)
+    mirrored = occupancy_item_inputs(batch, 0, settings, SceneAugmentation(mirror=True))
     flip = torch.tensor([-1.0, 1.0, 1.0])
     torch.testing.assert_close(mirrored[0], plain[0] * flip, atol=1e-5, rtol=0)   # view space: x flips
     torch.testing.assert_close(mirrored[1], plain[1] * flip, atol=1e-5, rtol=0)
     assert torch.equal(mirrored[3], plain[3])
+
+
+def test_turn_about_up_is_the_analytic_rotation():
+    turn = turn_about_up(np.array([0.0, 0.0, 2.0]), np.pi / 2, np.array([1.0, 0.0, 5.0]))
+    np.testing.assert_allclose(turn @ [2.0, 0.0, 0.0, 1.0], [1.0, 1.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(turn @ [1.0, 0.0, -3.0, 1.0], [1.0, 0.0, -3.0, 1.0], atol=1e-12)  # the axis stays
+    np.testing.assert_allclose(turn[:3, :3] @ turn[:3, :3].T, np.eye(3), atol=1e-12)
+    with pytest.raises(ValueError, match="non-zero"):
+        turn_about_up(np.zeros(3), 1.0, np.zeros(3))
+
+
+def test_turned_occupancy_inputs_are_the_turned_scene_seen_from_the_same_camera(tiny_memory):
+    """Turning by k azimuth sectors about z must equal, independently: the world points
+    turned about the camera's vertical, and history bins shifted by k sectors."""
+    config, settings, sampler, _ = _setup(tiny_memory)
+    batch = with_arrays(sampler.read("occupancy", 0, 0, 2), up=np.array([[0.0, 0.0, 1.0]], np.float32))
+    hist = settings.models.history
+    k = 3
+    angle = 2 * np.pi * k / hist.azimuth_bins
+    plain = occupancy_item_inputs(batch, 0, settings)
+    turned = occupancy_item_inputs(batch, 0, settings, SceneAugmentation(angle=angle))
+    view = np.asarray(batch.arrays["view_world_T_cam"][0], np.float64)
+    centre = view[:3, 3]
+    c, s = np.cos(angle), np.sin(angle)
+    rotation = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    count = int(batch.arrays["query_count"][0][0])
+    index = np.asarray(batch.arrays["query_index"][0][:count], np.int64)
+    world = np.asarray(batch.arrays["proxy_xyz"][0][index], np.float64)
+    cam_T_world = invert_rigid(view)
+    expected_query = ((world - centre) @ rotation.T + centre) @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]
+    np.testing.assert_allclose(turned[0].numpy(), expected_query, atol=1e-5)
+    # Distances to the camera and between points are those of the unturned inputs (rigid, about the camera).
+    np.testing.assert_allclose(np.linalg.norm(turned[0].numpy(), axis=1), np.linalg.norm(plain[0].numpy(), axis=1),
+                               atol=1e-5)
+    assert not np.allclose(turned[0].numpy(), plain[0].numpy(), atol=1e-3)
+    history = unpack_history(batch.arrays["proxy_history"][0][index], hist.num_bins)
+    shifted = torch.zeros_like(history)
+    for e in range(hist.elevation_bins):
+        for a in range(hist.azimuth_bins):
+            shifted[:, e * hist.azimuth_bins + (a + k) % hist.azimuth_bins] = history[:, e * hist.azimuth_bins + a]
+    expected_features = encode_history(shifted, torch.from_numpy(cam_T_world[:3, :3].astype(np.float32)),
+                                       hist.sh_degrees, hist.elevation_bins, hist.azimuth_bins)
+    torch.testing.assert_close(turned[2], expected_features, atol=1e-4, rtol=1e-4)
+    assert torch.equal(turned[3], plain[3])                    # occupancy targets do not move
 
 
 def test_each_replay_loss_is_finite_and_trains(tiny_memory):
