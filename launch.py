@@ -98,6 +98,19 @@ def dispatch(cfg: DictConfig) -> int:
     return 0
 
 
+def expand_aliases(argv: list[str]) -> list[str]:
+    """Command-line shorthands Hydra cannot express: ``memory=<path>`` names the memory to
+    use (``memory.url=<path>``), since ``memory`` itself is the preset's section of the
+    memory store's settings. A dict value (``memory={...}``) is left to Hydra."""
+    expanded = []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if sep and key in ("memory", "+memory", "++memory") and value and not value.startswith("{"):
+            arg = f"memory.url={value}"
+        expanded.append(arg)
+    return expanded
+
+
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig):
     LAST_OBJECTIVE.clear()
@@ -108,4 +121,5 @@ def main(cfg: DictConfig):
 
 
 if __name__ == "__main__":
+    sys.argv[1:] = expand_aliases(sys.argv[1:])
     main()

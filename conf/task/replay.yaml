@@ -1,5 +1,5 @@
 # @package _global_
-# task=replay: the learner alone on an existing memory (memory.url=<path to memory.zarr>),
+# task=replay: the learner alone on an existing memory (memory=<path to memory.zarr>),
 # with the replay counts of the `replay:` group over the steps the memory holds.
 task_name: replay
 train:
