@@ -42,11 +42,12 @@ def sampling_kinds(sources: int) -> dict[str, SamplingKind]:
     """The sampler kinds of the three networks (m previous frames + the next one for depth)."""
     return {
         "depth": SamplingKind("window", ("rgb", "world_T_cam"), previous=sources, following=1),
-        "occupancy": SamplingKind("step", ("proxy_xyz", "up", "view_world_T_cam", "proxy_history", "query_index",
+        "occupancy": SamplingKind("step", ("proxy_xyz", "up", "view_world_T_cam", "query_history", "query_index",
                                            "query_count", "query_occupancy", "inputs_filtered_rows",
                                            "surface_xyz", "filtered_row")),
-        "coverage": SamplingKind("step", ("proxy_xyz", "up", "proxy_occupancy", "proxy_history", "view_world_T_cam",
-                                          "coverage_world_T_cam", "coverage_target")),
+        "coverage": SamplingKind("step", ("proxy_xyz", "up", "coverage_index", "coverage_occupancy",
+                                          "coverage_history", "view_world_T_cam", "coverage_world_T_cam",
+                                          "coverage_target")),
     }
 
 
@@ -138,7 +139,7 @@ def occupancy_item_inputs(batch: Batch, i: int, settings: ReplaySettings,
         return None
     query_index = np.asarray(batch.arrays["query_index"][i][:count], dtype=np.int64)
     query, features, _, rotation, translation = _view_inputs(
-        batch.arrays["proxy_xyz"][i][query_index], batch.arrays["proxy_history"][i][query_index],
+        batch.arrays["proxy_xyz"][i][query_index], batch.arrays["query_history"][i][:count],
         batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
     surface = np.asarray(batch.ragged["surface_xyz"].item(i)[filtered], dtype=np.float32)
     if augment.mirror:
@@ -171,14 +172,16 @@ def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings, generator:
     K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32))
     for i in range(batch.size):
         augment = draw_scene_augmentation(settings, generator)
+        # The proxies the frustum sampler can draw (the explorer stored exactly those).
+        index = np.asarray(batch.ragged["coverage_index"].item(i), dtype=np.int64)
         proxies, features, cam_T_world, _, _ = _view_inputs(
-            batch.arrays["proxy_xyz"][i], batch.arrays["proxy_history"][i],
+            batch.arrays["proxy_xyz"][i][index], batch.ragged["coverage_history"].item(i),
             batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
         cameras = np.asarray(batch.arrays["coverage_world_T_cam"][i], dtype=np.float64)
         if augment.mirror:
             cameras = mirror_world_T_cam(cameras)
         view_T_cameras = torch.from_numpy((cam_T_world @ cameras).astype(np.float32))
-        occupancy = torch.from_numpy(np.asarray(batch.arrays["proxy_occupancy"][i], dtype=np.float32))
+        occupancy = torch.from_numpy(np.asarray(batch.ragged["coverage_occupancy"].item(i), dtype=np.float32))
         gains = candidate_gains(net, proxies, occupancy, features, view_T_cameras, K, settings.height,
                                 settings.width, generator, max_depth=settings.sensor_range).gains
         target = torch.from_numpy(np.asarray(batch.arrays["coverage_target"][i], dtype=np.float32))
@@ -205,6 +208,7 @@ def newest_occupancy_targets(store, batch: Batch) -> np.ndarray:
     camera sees more); an item whose slot was reused meanwhile, or whose query was never
     carved, keeps the target stored with its step."""
     from memory_store import layout
+    from memory_store.reading import read_step_array
 
     targets = np.array(batch.arrays["query_occupancy"], dtype=np.uint8, copy=True)
     ids = batch.ids
@@ -214,8 +218,7 @@ def newest_occupancy_targets(store, batch: Batch) -> np.ndarray:
         committed = int(table[slot, layout.COMMITTED])
         if int(table[slot, layout.GENERATION]) != int(ids.generation[i]) or committed <= int(ids.step[i]) + 1:
             continue
-        prefix = f"{layout.explorer_name(explorer)}/{layout.slot_name(slot)}"
-        carving = store.open_array(f"{prefix}/proxy_carving")[committed - 1]
+        carving = read_step_array(store, explorer, slot, "proxy_carving", committed - 1)
         if int(store.read_commit_table(explorer)[slot, layout.GENERATION]) != int(ids.generation[i]):
             continue                                   # reused while reading (seqlock)
         count = int(batch.arrays["query_count"][i][0])

@@ -12,6 +12,7 @@ from memory_store.errors import (
     StoreMismatchError,
     WriterStateError,
 )
+from memory_store.reading import read_frames, read_step, read_step_array
 from memory_store.records import StepRecord, TrajectoryMeta
 from memory_store.sampler import MemorySampler
 from memory_store.schema import ArraySpec, Codec, Schema, StoreSettings
@@ -22,6 +23,6 @@ __all__ = [
     "ArraySpec", "Batch", "BatchIds", "CheckReport", "Codec", "DamagedStoreError", "ExplorerStats",
     "MemoryConfig", "MemorySampler", "MemoryStore", "MemoryStoreError", "MemoryWriter", "NotAStoreError",
     "RaggedArray", "RecordError", "SampleTimeout", "SamplingKind", "Schema", "StepRecord", "StoreMismatchError",
-    "StoreSettings", "TrajectoryMeta", "WriterStateError", "check",
+    "StoreSettings", "TrajectoryMeta", "WriterStateError", "check", "read_frames", "read_step", "read_step_array",
 ]
 

@@ -22,7 +22,8 @@ class SamplingKind:
     mode "step": an item is one committed step s; `arrays` may be of any kind:
       step arrays -> (B, *row_shape); slot arrays -> (B, *row_shape); frame arrays -> the
       step's n frames (B, n, *row_shape); append arrays -> a RaggedArray of the rows as of
-      step s (rows[:end[s]]).
+      step s (rows[:end[s]]), or the rows step s appended (rows[end[s - 1]:end[s]]) for
+      arrays with own_rows.
     """
 
     mode: str

@@ -107,17 +107,18 @@ def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committ
     n = settings.frames_per_step
     base = f"{layout.explorer_name(explorer)}/{layout.slot_name(slot)}"
     arrays = {}
-    for spec in schema.arrays:
+    specs = dict(layout.stored_arrays(schema))
+    for name, spec in specs.items():
         try:
-            array = store.open_array(f"{base}/{spec.name}")
+            array = store.open_array(f"{base}/{name}")
         except MemoryStoreError as err:
-            problems.append(f"{here}: array {spec.name} missing or unreadable ({err})")
+            problems.append(f"{here}: array {name} missing or unreadable ({err})")
             continue
         shape = layout.array_shape(spec, settings)
         if array.shape != shape or array.dtype != spec.np_dtype:
-            problems.append(f"{here}/{spec.name}: shape {array.shape} dtype {array.dtype}, schema says {shape} {spec.dtype}")
+            problems.append(f"{here}/{name}: shape {array.shape} dtype {array.dtype}, schema says {shape} {spec.dtype}")
             continue
-        arrays[spec.name] = array
+        arrays[name] = array
     try:
         steps = store.open_array(f"{base}/{layout.STEPS}")[:committed]
     except Exception as err:
@@ -136,8 +137,8 @@ def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committ
             problems.append(f"{here}: append group {group} end offsets not monotone within 0..{capacity}: {col.tolist()[:8]}...")
     last_frame = committed * n
     for name, array in arrays.items():
-        spec = schema[name]
-        stop = {"slot": None, "frame": last_frame + 1, "step": committed}.get(spec.kind)
+        spec = specs[name]
+        stop = {"slot": None, "frame": layout.frame_row(settings, last_frame) + 1, "step": committed}.get(spec.kind)
         if spec.kind == "append":
             group = schema.append_groups.index(spec.append_group)
             stop = int(min(max(ends[-1, group], 0), spec.capacity))

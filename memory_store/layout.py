@@ -7,7 +7,10 @@
     slot_00/ .. slot_{K-1}/   attrs: trajectory meta (scene, seed, ...)
       _steps  (S, 4 + G) int64  per step: explorer_id, trajectory, step,
                                 weights_version, end offset of each append group
-      <schema arrays>
+      <schema arrays>         frame arrays: ((S + 1) * n, ...), frame f at row f + n - 1,
+                              so that step s's n frames fill chunk s + 1 and frame 0
+                              ends chunk 0 (frame_row)
+      _pack_<pack>            uint8, one row = the bytes of its members' rows (pack_members)
 
 The commit table lives apart from the data it guards. It is one chunk per
 explorer, written whole (an atomic file replace on local stores) by that
@@ -24,7 +27,7 @@ from zarr.codecs import BloscCodec, TransposeCodec, ZstdCodec
 from zarr.codecs import Delta as DeltaCodec
 
 from memory_store.codecs import BitDeltaCodec
-from memory_store.schema import ArraySpec, StoreSettings
+from memory_store.schema import ArraySpec, Schema, StoreSettings
 
 STAMP_KEY = "macarons_memory"
 COMMIT = "_commit"
@@ -79,11 +82,21 @@ def empty_commit_table(slots: int) -> np.ndarray:
     return table
 
 
+def frame_row(settings: StoreSettings, frame):
+    """Row of frame `frame` (int or array) in a frame array: frames chunk per step."""
+    return frame + settings.frames_per_step - 1
+
+
+def frame_rows(settings: StoreSettings, first: int, stop: int) -> slice:
+    """Rows of frames first .. stop - 1."""
+    return slice(frame_row(settings, first), frame_row(settings, stop))
+
+
 def array_shape(spec: ArraySpec, settings: StoreSettings) -> tuple[int, ...]:
     if spec.kind == "slot":
         return spec.row_shape
     rows = {
-        "frame": settings.frames_per_slot,
+        "frame": (settings.steps_per_trajectory + 1) * settings.frames_per_step,
         "step": settings.steps_per_trajectory,
         "append": spec.capacity,
     }[spec.kind]
@@ -92,15 +105,69 @@ def array_shape(spec: ArraySpec, settings: StoreSettings) -> tuple[int, ...]:
 
 def array_chunks(spec: ArraySpec, settings: StoreSettings) -> tuple[int, ...]:
     shape = array_shape(spec, settings)
-    if spec.kind in ("frame", "step"):
+    if spec.kind == "frame":
+        return (settings.frames_per_step, *spec.row_shape)
+    if spec.kind == "step":
         return (1, *spec.row_shape)
     default = shape[0] if spec.kind == "slot" else DEFAULT_APPEND_CHUNK_ROWS
     rows = min(spec.chunk_rows or default, shape[0])
     return (rows, *shape[1:])
 
 
-def zarr_codecs(spec: ArraySpec) -> tuple[list, list]:
-    """(filters, compressors) for zarr.create_array from the spec's codec."""
+def pack_name(pack: str) -> str:
+    return f"_pack_{pack}"
+
+
+def pack_spec(schema: Schema, pack: str) -> ArraySpec:
+    """The uint8 array that stores a pack: one row of all its members' row bytes."""
+    members = schema.packs[pack]
+    first = members[0]
+    row_bytes = sum(m.np_dtype.itemsize * int(np.prod(m.row_shape, dtype=np.int64)) for m in members)
+    return ArraySpec(f"pack_{pack}", first.kind, (row_bytes,), "uint8", first.codec, capacity=first.capacity,
+                     chunk_rows=first.chunk_rows, append_group=first.append_group if first.kind == "append" else "")
+
+
+def pack_members(schema: Schema, pack: str) -> list[tuple[ArraySpec, int, int]]:
+    """(member, byte offset, byte count) of each member within a packed row."""
+    out, offset = [], 0
+    for m in schema.packs[pack]:
+        size = m.np_dtype.itemsize * int(np.prod(m.row_shape, dtype=np.int64))
+        out.append((m, offset, size))
+        offset += size
+    return out
+
+
+def stored_arrays(schema: Schema) -> list[tuple[str, ArraySpec]]:
+    """(zarr array name, spec) of every array a slot holds: unpacked schema arrays, then packs."""
+    out = [(spec.name, spec) for spec in schema.arrays if not spec.pack]
+    return out + [(pack_name(p), pack_spec(schema, p)) for p in schema.packs]
+
+
+def stored_typesize(spec: ArraySpec) -> int:
+    """Blosc's shuffle unit for a stored array: a packed append row (a small record of
+    several members) shuffles by byte position within the row."""
+    if spec.name.startswith("pack_") and spec.kind == "append" and spec.row_shape[0] <= 255:
+        return spec.row_shape[0]
+    return spec.np_dtype.itemsize
+
+
+def pack_rows(schema: Schema, pack: str, values: dict, lead: tuple[int, ...]) -> np.ndarray:
+    """(*lead, row bytes) uint8: members' values (*lead, *row_shape), already of their dtypes."""
+    parts = [np.ascontiguousarray(values[m.name]).reshape(*lead, -1).view(np.uint8) for m, _, _ in
+             pack_members(schema, pack)]
+    return np.concatenate(parts, axis=-1)
+
+
+def unpack_rows(schema: Schema, pack: str, packed: np.ndarray) -> dict[str, np.ndarray]:
+    """Inverse of pack_rows: member name -> (*lead, *row_shape) of its dtype."""
+    lead = packed.shape[:-1]
+    return {m.name: np.ascontiguousarray(packed[..., offset:offset + size]).view(m.np_dtype).reshape(*lead, *m.row_shape)
+            for m, offset, size in pack_members(schema, pack)}
+
+
+def zarr_codecs(spec: ArraySpec, typesize: int | None = None) -> tuple[list, list]:
+    """(filters, compressors) for zarr.create_array from the spec's codec (typesize: blosc's
+    shuffle unit, the dtype's size by default)."""
     codec = spec.codec
     filters: list = []
     if codec.transpose is not None:
@@ -124,7 +191,7 @@ def zarr_codecs(spec: ArraySpec) -> tuple[list, list]:
                 cname=cname,
                 clevel=min(codec.level, 9),
                 shuffle=codec.shuffle,
-                typesize=spec.np_dtype.itemsize,
+                typesize=typesize or spec.np_dtype.itemsize,
             )
         ]
     return filters, compressors

@@ -232,39 +232,62 @@ class MemorySampler:
         rounds: the step-table rows the items need, then all their data."""
         schema, n = self.store.schema, self._n
         steps = [index if kind.mode == "step" else frame_step(index, n) for _, index, _ in items]
+        # Arrays that give a step's own rows start where the previous step's rows ended.
+        own_rows = kind.mode == "step" and any(schema[a].kind == "append" and schema[a].own_rows for a in kind.arrays)
         try:
-            row_keys = [("steps", v.explorer_id, v.slot, v.generation, st) if st >= 0 else None
-                        for (v, _, _), st in zip(items, steps)]
-            missing = {k: (self._array(k[1], k[2], layout.STEPS), k[4]) for k in row_keys if k and not self._cache_has(k)}
+            def row_key(view, st):
+                return ("steps", view.explorer_id, view.slot, view.generation, st) if st >= 0 else None
+
+            row_keys = [row_key(v, st) for (v, _, _), st in zip(items, steps)]
+            before_keys = [row_key(v, st - 1) if own_rows else None for (v, _, _), st in zip(items, steps)]
+            missing = {k: (self._array(k[1], k[2], layout.STEPS), k[4])
+                       for k in row_keys + before_keys if k and not self._cache_has(k)}
             for key, value in zip(missing, _gather(list(missing.values()))):
                 self._cache_put(key, value)
             step_rows = [self._cache_get(k) if k else None for k in row_keys]
+            before_rows = [self._cache_get(k) if k else None for k in before_keys]
             out: list[dict] = []
-            plan: list[tuple[int, str, zarr.Array, object, tuple | None]] = []
-            for i, ((view, index, _), step, row) in enumerate(zip(items, steps, step_rows)):
+            # (item, array name or ("pack", pack), zarr array, selection, cache key)
+            plan: list[tuple[int, object, zarr.Array, object, tuple | None]] = []
+            for i, ((view, index, _), step, row, before) in enumerate(zip(items, steps, step_rows, before_rows)):
                 e, s = view.explorer_id, view.slot
                 data = {"_step": step, "_frame": index if kind.mode == "window" else -1,
                         "_weights": view.begin_weights if row is None else int(row[layout.STEP_WEIGHTS])}
                 out.append(data)
+                packs_read: set[str] = set()
                 for name in kind.arrays:
-                    spec, array = schema[name], self._array(e, s, name)
+                    spec = schema[name]
+                    if spec.pack:
+                        if spec.pack in packs_read:
+                            continue
+                        packs_read.add(spec.pack)
+                        target, array = ("pack", spec.pack), self._array(e, s, layout.pack_name(spec.pack))
+                    else:
+                        target, array = name, self._array(e, s, name)
                     if kind.mode == "window":
-                        plan.append((i, name, array, slice(index - kind.previous, index + kind.following + 1), None))
+                        rows = layout.frame_rows(self.store.settings, index - kind.previous, index + kind.following + 1)
+                        plan.append((i, target, array, rows, None))
                     elif spec.kind == "step":
-                        plan.append((i, name, array, step, None))
+                        plan.append((i, target, array, step, None))
                     elif spec.kind == "frame":
-                        plan.append((i, name, array, slice(step * n + 1, (step + 1) * n + 1), None))
+                        rows = layout.frame_rows(self.store.settings, step * n + 1, (step + 1) * n + 1)
+                        plan.append((i, target, array, rows, None))
                     elif spec.kind == "slot":
                         key = ("slot", e, s, view.generation, name)
                         if self._cache_has(key):
                             data[name] = self._cache_get(key)
                         else:
-                            plan.append((i, name, array, Ellipsis, key))
+                            plan.append((i, target, array, Ellipsis, key))
                     else:
-                        end = int(row[layout.STEP_FIXED_COLUMNS + schema.append_groups.index(spec.append_group)])
-                        plan.append((i, name, array, slice(0, end), None))
-            for (i, name, _, _, key), value in zip(plan, _gather([(a, sel) for _, _, a, sel, _ in plan])):
-                out[i][name] = value
+                        column = layout.STEP_FIXED_COLUMNS + schema.append_groups.index(spec.append_group)
+                        begin = int(before[column]) if spec.own_rows and before is not None else 0
+                        plan.append((i, target, array, slice(begin, int(row[column])), None))
+            for (i, target, _, _, key), value in zip(plan, _gather([(a, sel) for _, _, a, sel, _ in plan])):
+                if isinstance(target, tuple):
+                    out[i].update({m: v for m, v in layout.unpack_rows(schema, target[1], value).items()
+                                   if m in kind.arrays})
+                    continue
+                out[i][target] = value
                 if key is not None:
                     self._cache_put(key, value)
         except MemoryStoreError:

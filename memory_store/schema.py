@@ -7,11 +7,20 @@ Kinds of arrays, and the shape each takes inside one trajectory slot
 (S = steps_per_trajectory, n = frames_per_step, F = 1 + S * n):
 - ``slot``:   row_shape                 written once by begin_trajectory.
 - ``frame``:  (F, *row_shape)           frame 0 by begin_trajectory, step s writes
-                                        frames s*n+1 .. (s+1)*n; one chunk per frame.
+                                        frames s*n+1 .. (s+1)*n; one chunk per step
+                                        (frame 0 alone in the first).
 - ``step``:   (S, *row_shape)           one row per step, one chunk per row.
 - ``append``: (capacity, *row_shape)    each step appends a variable number of rows;
                                         arrays sharing an ``append_group`` grow together
                                         and the store keeps the end offset of every step.
+                                        ``own_rows``: a reader of step t gets only the rows
+                                        step t appended (per-step ragged data), else the
+                                        rows as of step t.
+
+Packs: arrays of kind ``step`` (or ``append`` of one group) that name the same ``pack``
+are stored together as one uint8 array whose row is the concatenation of their rows'
+bytes, so a step writes one chunk for all of them (zarr's cost per chunk, ~1 ms, is
+what a step's many small arrays would otherwise pay). Readers see the named arrays.
 """
 
 from __future__ import annotations
@@ -27,7 +36,8 @@ COMPRESSORS = ("none", "zstd", "blosc-zstd", "blosc-lz4")
 SHUFFLES = ("noshuffle", "shuffle", "bitshuffle")
 PREDICTORS = ("none", "delta", "bitdelta", "bitdelta_rows")
 # Bumped whenever the on-disk layout written by this package changes meaning.
-LAYOUT_VERSION = 1
+# 2: frames chunked per step (frame f at row f + n - 1), packs.
+LAYOUT_VERSION = 2
 
 
 def _name_ok(name: str) -> bool:
@@ -93,9 +103,14 @@ class ArraySpec:
     codec: how chunks are encoded.
     capacity: rows per slot, kind "append" only.
     chunk_rows: rows per chunk along axis 0 for kinds "append" and "slot" (0: whole array
-      for "slot", 4096 for "append"); frames and steps always have one row per chunk.
+      for "slot", 4096 for "append"); a chunk holds one step's frames (n), or one step row.
     append_group: arrays of kind "append" with the same group receive the same number of
       rows at each step and share end offsets (default: the array's own name).
+    own_rows: kind "append" only: a reader of step t gets the rows step t appended, not
+      every row as of step t.
+    pack: kind "step" or "append" only: arrays with the same pack (and, for "append", the
+      same append_group, own_rows and chunk_rows) are stored as one uint8 array; the pack
+      is encoded with the codec of its first member, which may not transpose or predict.
     """
 
     name: str
@@ -106,6 +121,8 @@ class ArraySpec:
     capacity: int = 0
     chunk_rows: int = 0
     append_group: str = ""
+    own_rows: bool = False
+    pack: str = ""
 
     def __post_init__(self):
         if not _name_ok(self.name):
@@ -137,6 +154,12 @@ class ArraySpec:
             raise ValueError(f"array {self.name!r}: capacity/append_group apply to kind 'append' only")
         if self.chunk_rows < 0:
             raise ValueError(f"array {self.name!r}: chunk_rows must be >= 0")
+        if self.own_rows and self.kind != "append":
+            raise ValueError(f"array {self.name!r}: own_rows applies to kind 'append' only")
+        if self.pack:
+            if self.kind not in ("step", "append") or not _name_ok(self.pack):
+                raise ValueError(f"array {self.name!r}: pack {self.pack!r} needs kind 'step' or 'append' "
+                                 f"and a name of [A-Za-z0-9_]")
 
     @property
     def np_dtype(self) -> np.dtype:
@@ -175,6 +198,16 @@ class Schema:
             caps = {a.capacity for a in self.arrays if a.kind == "append" and a.append_group == group}
             if len(caps) != 1:
                 raise ValueError(f"append group {group!r} mixes capacities {sorted(caps)}")
+            owns = {a.own_rows for a in self.arrays if a.kind == "append" and a.append_group == group}
+            if len(owns) != 1:
+                raise ValueError(f"append group {group!r} mixes own_rows")
+        for pack, members in self.packs.items():
+            kinds = {(m.kind, m.append_group, m.chunk_rows) for m in members}
+            if len(kinds) != 1:
+                raise ValueError(f"pack {pack!r} mixes kinds/append groups/chunk_rows {sorted(kinds)}")
+            first = members[0].codec
+            if first.predictor != "none" or first.transpose is not None:
+                raise ValueError(f"pack {pack!r}: its codec (from {members[0].name!r}) may not transpose or predict")
 
     def __getitem__(self, name: str) -> ArraySpec:
         for spec in self.arrays:
@@ -184,6 +217,15 @@ class Schema:
 
     def of_kind(self, kind: str) -> tuple[ArraySpec, ...]:
         return tuple(a for a in self.arrays if a.kind == kind)
+
+    @property
+    def packs(self) -> dict[str, tuple[ArraySpec, ...]]:
+        """pack name -> its member arrays in schema order (their bytes' order in a packed row)."""
+        out: dict[str, list[ArraySpec]] = {}
+        for a in self.arrays:
+            if a.pack:
+                out.setdefault(a.pack, []).append(a)
+        return {k: tuple(v) for k, v in out.items()}
 
     @property
     def append_groups(self) -> tuple[str, ...]:

@@ -165,7 +165,7 @@ class MemoryWriter:
             group = self._ensure_slot(slot)
             group.attrs.update({"trajectory": trajectory, "generation": generation, **attrs})
             writes = [(self._arrays[name], Ellipsis, data) for name, data in slot_data.items()]
-            writes += [(self._arrays[name], 0, data) for name, data in frame_data.items()]
+            writes += [(self._arrays[name], layout.frame_row(self.settings, 0), data) for name, data in frame_data.items()]
             _write_all(writes)
 
         self._submit(store_it)
@@ -210,14 +210,23 @@ class MemoryWriter:
             added[g] = k
         weights_version = int(record.weights_version)
 
-        first = step * n + 1
-        planned = [(name, slice(first, first + n), data) for name, data in frames.items()]
-        planned += [(name, step, data) for name, data in rows.items()]
+        rows_of_frames = layout.frame_rows(self.settings, step * n + 1, (step + 1) * n + 1)
+        planned = [(name, rows_of_frames, data) for name, data in frames.items()]
+        planned += [(name, step, data) for name, data in rows.items() if not schema[name].pack]
         for s in schema.of_kind("append"):
             g = schema.append_groups.index(s.append_group)
             start = int(self._ends[g])
-            if added[g]:
+            if added[g] and not s.pack:
                 planned.append((s.name, slice(start, start + int(added[g])), appends[s.name]))
+        for pack, members in schema.packs.items():
+            if members[0].kind == "step":
+                planned.append((layout.pack_name(pack), step, layout.pack_rows(schema, pack, rows, ())))
+                continue
+            g = schema.append_groups.index(members[0].append_group)
+            k, start = int(added[g]), int(self._ends[g])
+            if k:
+                planned.append((layout.pack_name(pack), slice(start, start + k),
+                                layout.pack_rows(schema, pack, appends, (k,))))
         self._ends = self._ends + added
         step_row = np.concatenate([
             np.array([self.explorer_id, self._trajectory, step, weights_version], dtype=np.int64), self._ends,
@@ -342,8 +351,8 @@ class MemoryWriter:
         except Exception:
             existing = set()  # unreadable member metadata: every array is remade
         arrays: dict[str, zarr.Array] = {}
-        wanted = [(spec.name, layout.array_shape(spec, self.settings), layout.array_chunks(spec, self.settings), spec.np_dtype, spec)
-                  for spec in self.schema.arrays]
+        wanted = [(name, layout.array_shape(spec, self.settings), layout.array_chunks(spec, self.settings), spec.np_dtype, spec)
+                  for name, spec in layout.stored_arrays(self.schema)]
         step_cols = layout.STEP_FIXED_COLUMNS + len(self.schema.append_groups)
         wanted.append((layout.STEPS, (self.settings.steps_per_trajectory, step_cols), (1, step_cols), np.dtype(np.int64), None))
         for array_name, shape, chunks, dtype, spec in wanted:
@@ -362,7 +371,7 @@ class MemoryWriter:
                     return array
             except Exception:
                 pass  # damaged metadata: remade below, the slot was invalidated already
-        filters, compressors = layout.zarr_codecs(spec) if spec is not None else ([], None)
+        filters, compressors = layout.zarr_codecs(spec, layout.stored_typesize(spec)) if spec is not None else ([], None)
         return group.create_array(
             array_name, shape=shape, chunks=chunks, dtype=dtype, filters=filters or None,
             compressors=compressors or None, fill_value=0, overwrite=True,

@@ -30,7 +30,7 @@ from workers.depth_source import DepthSource, GroundTruthDepth, NetworkDepth
 from workers.margins import carving_margin
 from workers.networks import Networks
 from workers.reconstruction import Reconstruction, choose_best, unvisited_first
-from workers.step_record import StepRecord, Trajectory0
+from workers.step_record import StepRecord, Trajectory0, coverage_candidates
 
 
 @dataclass(frozen=True)
@@ -178,51 +178,81 @@ class Explorer:
 
     def _supervised_queries(self, recon: Reconstruction, new_surface: np.ndarray, margin: float,
                             rng: np.random.Generator) -> np.ndarray:
-        """Known proxies within `margin` of the step's new surface points, at most Q (seeded)."""
-        _, known = recon.proxies.pseudo_occupancy(self.config.carving_threshold)
-        if len(new_surface) == 0 or margin <= 0:
-            return np.zeros(0, dtype=np.int64)
-        distance, _ = cKDTree(new_surface).query(recon.proxies.points, k=1, distance_upper_bound=margin)
-        chosen = np.flatnonzero(known & np.isfinite(distance))
-        if len(chosen) > self.config.occupancy_queries:
-            chosen = np.sort(rng.choice(chosen, self.config.occupancy_queries, replace=False))
-        return chosen
+        return supervised_queries(recon, new_surface, margin, self.config.carving_threshold,
+                                  self.config.occupancy_queries, rng)
 
     def _record(self, trajectory, step, recon, perceived, current, pose, target, margin,
                 inputs_surface, inputs_filtered, occupancy, history_packed, query_index, occupied,
                 known, written_surface, written_filtered) -> StepRecord:
-        cfg = self.config
-        height, width = recon.height, recon.width
-        q = cfg.occupancy_queries
-        padded_index = np.full(q, -1, dtype=np.int32)
-        padded_index[:len(query_index)] = query_index
-        targets = np.zeros(q, dtype=np.uint8)
-        targets[:len(query_index)] = occupied[query_index]
-        surface = recon.surface
-        return StepRecord(
-            explorer_id=self.explorer_id, trajectory=int(trajectory), step=step,
-            weights_version=self.weights_version,
-            rgb=np.stack([p.rgb for p in perceived]),
-            depth=np.stack([_depth16(p.depth, height, width) for p in perceived]),
-            world_T_cam=np.stack([p.world_T_cam for p in perceived]).astype(np.float32),
-            view_world_T_cam=current.astype(np.float32),
-            pose_index=np.array([pose, target], dtype=np.int64),
-            margin=np.array([margin], dtype=np.float32),
-            inputs_surface_rows=np.array([inputs_surface], dtype=np.int64),
-            inputs_filtered_rows=np.array([inputs_filtered], dtype=np.int64),
-            proxy_occupancy=occupancy.numpy().astype(np.float16),
-            proxy_history=history_packed,
-            query_index=padded_index,
-            query_count=np.array([len(query_index)], dtype=np.int64),
-            query_occupancy=targets,
-            proxy_carving=(known.astype(np.uint8) + occupied.astype(np.uint8)),
-            coverage_world_T_cam=np.concatenate([current[None], np.stack([p.world_T_cam for p in perceived])]
-                                                ).astype(np.float32),
-            coverage_target=np.array([0.0] + [p.gain for p in perceived], dtype=np.float32),
-            surface_xyz=surface.points[written_surface:surface.count].copy(),
-            surface_frame=surface.frame[written_surface:surface.count].copy(),
-            filtered_row=surface.filtered_rows[written_filtered:].astype(np.int32),
-        )
+        return build_step_record(
+            recon, self.explorer_id, trajectory, step, self.weights_version, perceived, current, pose, target,
+            margin, inputs_surface, inputs_filtered, occupancy.numpy(), history_packed, query_index, occupied,
+            known, written_surface, written_filtered)
+
+
+def supervised_queries(recon: Reconstruction, new_surface: np.ndarray, margin: float, carving_threshold: float,
+                       limit: int, rng: np.random.Generator) -> np.ndarray:
+    """Known proxies within `margin` of the step's new surface points, at most `limit` (seeded)."""
+    _, known = recon.proxies.pseudo_occupancy(carving_threshold)
+    if len(new_surface) == 0 or margin <= 0:
+        return np.zeros(0, dtype=np.int64)
+    distance, _ = cKDTree(new_surface).query(recon.proxies.points, k=1, distance_upper_bound=margin)
+    chosen = np.flatnonzero(known & np.isfinite(distance))
+    if len(chosen) > limit:
+        chosen = np.sort(rng.choice(chosen, limit, replace=False))
+    return chosen
+
+
+def build_step_record(recon: Reconstruction, explorer_id: int, trajectory: int, step: int, weights_version: int,
+                      perceived: list, current: np.ndarray, pose: int, target: int, margin: float,
+                      inputs_surface: int, inputs_filtered: int, occupancy: np.ndarray,
+                      history_packed: np.ndarray, query_index: np.ndarray, occupied: np.ndarray,
+                      known: np.ndarray, written_surface: int, written_filtered: int) -> StepRecord:
+    """The StepRecord of one NBV step (layout and replay recipe: workers/step_record.py).
+
+    occupancy (P,) and history_packed (P, B) as they were when the step decided (its start);
+    occupied / known (P,) bool the carving after its frames; written_*: rows of S_t / S'_t
+    already recorded by earlier steps."""
+    cfg = recon.config
+    height, width = recon.height, recon.width
+    q = cfg.occupancy_queries
+    padded_index = np.full(q, -1, dtype=np.int32)
+    padded_index[:len(query_index)] = query_index
+    targets = np.zeros(q, dtype=np.uint8)
+    targets[:len(query_index)] = occupied[query_index]
+    query_history = np.zeros((q, history_packed.shape[1]), dtype=np.uint8)
+    query_history[:len(query_index)] = history_packed[query_index]
+    surface = recon.surface
+    poses = np.stack([p.world_T_cam for p in perceived])
+    coverage_cameras = np.concatenate([current[None], poses]).astype(np.float32)
+    occupancy16 = np.asarray(occupancy, dtype=np.float16)
+    coverage_index = coverage_candidates(recon.proxies.points, occupancy16, coverage_cameras, recon.K, height, width,
+                                         cfg.sensor_range, recon.models.coverage.occupancy_threshold)
+    return StepRecord(
+        explorer_id=int(explorer_id), trajectory=int(trajectory), step=int(step),
+        weights_version=int(weights_version),
+        rgb=np.stack([p.rgb for p in perceived]),
+        depth=np.stack([_depth16(p.depth, height, width) for p in perceived]),
+        world_T_cam=poses.astype(np.float32),
+        view_world_T_cam=current.astype(np.float32),
+        pose_index=np.array([pose, target], dtype=np.int64),
+        margin=np.array([margin], dtype=np.float32),
+        inputs_surface_rows=np.array([inputs_surface], dtype=np.int64),
+        inputs_filtered_rows=np.array([inputs_filtered], dtype=np.int64),
+        query_index=padded_index,
+        query_count=np.array([len(query_index)], dtype=np.int64),
+        query_occupancy=targets,
+        query_history=query_history,
+        proxy_carving=(known.astype(np.uint8) + occupied.astype(np.uint8)),
+        coverage_world_T_cam=coverage_cameras,
+        coverage_target=np.array([0.0] + [p.gain for p in perceived], dtype=np.float32),
+        surface_xyz=surface.points[written_surface:surface.count].copy(),
+        surface_frame=surface.frame[written_surface:surface.count].copy(),
+        filtered_row=surface.filtered_rows[written_filtered:].astype(np.int32),
+        coverage_index=coverage_index.astype(np.int32),
+        coverage_occupancy=occupancy16[coverage_index],
+        coverage_history=history_packed[coverage_index],
+    )
 
 
 def _depth16(depth, height: int, width: int) -> np.ndarray:

@@ -1,7 +1,7 @@
 """What one NBV step leaves for the learner, and the MACARONS memory schema that stores it.
 
 Shapes: n = frames_per_step, H x W image, P proxies, Q = occupancy_queries,
-B = ceil(E * A / 8) bytes of packed camera history, k / j rows appended.
+B = ceil(E * A / 8) bytes of packed camera history, k / j / c rows appended.
 Everything is in normalised units (world lengths / box diagonal).
 
 How the learner replays the three networks from a trajectory slot:
@@ -9,11 +9,20 @@ How the learner replays the three networks from a trajectory slot:
   (frame 0 is the start frame; its own sources, the initial flight, are not stored).
 - occupancy: queries proxy_xyz[query_index[:query_count]] with targets
   query_occupancy; inputs as of the step's start: surface S'_t =
-  surface_xyz[filtered_row[:inputs_filtered_rows]], histories proxy_history,
-  view space of view_world_T_cam.
+  surface_xyz[filtered_row[:inputs_filtered_rows]], the queries' histories
+  query_history[:query_count], view space of view_world_T_cam.
 - coverage: cameras coverage_world_T_cam (the current camera first, whose
   target is 0, then the n captured frames) with targets coverage_target;
-  inputs proxy_xyz, proxy_occupancy (as predicted when planning), proxy_history.
+  inputs: the proxies proxy_xyz[coverage_index] with coverage_occupancy (as predicted
+  when planning) and coverage_history, the step's own rows. They are every proxy that
+  models.coverage_sampling.sample_in_frustums can draw for those cameras (inside a
+  frustum within the sensor range, occupancy above the threshold; see
+  coverage_candidates), in proxy order, so the replayed gains are those of all P
+  proxies (tests/learner/test_replay_subsets.py).
+- the newest committed step's proxy_carving updates the targets of queries stored by
+  earlier steps (learner.replay.newest_occupancy_targets).
+The small step arrays are stored as one pack (one chunk per step), the coverage rows as
+another; readers see the named arrays.
 """
 
 from __future__ import annotations
@@ -25,7 +34,9 @@ import numpy as np
 from memory_store.records import StepRecord as MemoryStepRecord
 from memory_store.schema import ArraySpec, Codec, Schema, StoreSettings
 
-SCHEMA_VERSION = 2  # 2: slot array "up"
+# 2: slot array "up"; 3: query_history (Q) and the coverage rows replace the (P,) occupancy
+# and histories, packs, frames chunked per step.
+SCHEMA_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -41,16 +52,19 @@ class StepRecord:
     margin: (1,) float32 carving margin of the step.
     inputs_surface_rows, inputs_filtered_rows: (1,) int64, S_t / S'_t rows that were the
       inputs of this step (the state at its start).
-    proxy_occupancy: (P,) float16 occupancy predicted at the step's start.
-    proxy_history: (P, B) uint8 packed camera histories at the step's start.
     query_index: (Q,) int32 supervised proxies (-1 padding); query_count: (1,) int64.
     query_occupancy: (Q,) uint8 pseudo-GT occupancy after carving with the step's frames.
+    query_history: (Q, B) uint8 packed camera histories of the queries at the step's start
+      (zeros past query_count).
     proxy_carving: (P,) uint8 carved state of every proxy after the step (0 never seen,
       1 empty, 2 occupied): the newest committed step updates the targets of queries
       stored by earlier steps (paper: "update the value of points already stored").
     coverage_world_T_cam: (n + 1, 4, 4) float32; coverage_target: (n + 1,) float32.
     surface_xyz: (k, 3) float32 new S_t rows; surface_frame: (k,) int32 frame of each row.
     filtered_row: (j,) int32 S_t rows that joined S'_t during this step.
+    coverage_index: (c,) int32 proxies the coverage replay can draw (coverage_candidates),
+      increasing; coverage_occupancy: (c,) float16 their occupancy predicted at the step's
+      start; coverage_history: (c, B) uint8 their packed histories then.
     """
 
     explorer_id: int
@@ -65,17 +79,19 @@ class StepRecord:
     margin: np.ndarray
     inputs_surface_rows: np.ndarray
     inputs_filtered_rows: np.ndarray
-    proxy_occupancy: np.ndarray
-    proxy_history: np.ndarray
     query_index: np.ndarray
     query_count: np.ndarray
     query_occupancy: np.ndarray
+    query_history: np.ndarray
     proxy_carving: np.ndarray
     coverage_world_T_cam: np.ndarray
     coverage_target: np.ndarray
     surface_xyz: np.ndarray
     surface_frame: np.ndarray
     filtered_row: np.ndarray
+    coverage_index: np.ndarray
+    coverage_occupancy: np.ndarray
+    coverage_history: np.ndarray
 
     def to_memory(self) -> MemoryStepRecord:
         """The memory store's generic record (frames / row / append arrays)."""
@@ -101,9 +117,10 @@ class StepRecord:
 ID_FIELDS = ("explorer_id", "trajectory", "step", "weights_version")
 FRAME_FIELDS = ("rgb", "depth", "world_T_cam")
 ROW_FIELDS = ("view_world_T_cam", "pose_index", "margin", "inputs_surface_rows",
-              "inputs_filtered_rows", "proxy_occupancy", "proxy_history", "query_index",
-              "query_count", "query_occupancy", "proxy_carving", "coverage_world_T_cam", "coverage_target")
-APPEND_FIELDS = ("surface_xyz", "surface_frame", "filtered_row")
+              "inputs_filtered_rows", "query_index", "query_count", "query_occupancy", "query_history",
+              "proxy_carving", "coverage_world_T_cam", "coverage_target")
+APPEND_FIELDS = ("surface_xyz", "surface_frame", "filtered_row", "coverage_index", "coverage_occupancy",
+                 "coverage_history")
 
 
 @dataclass(frozen=True)
@@ -133,41 +150,111 @@ class Trajectory0:
         return {"rgb": self.rgb, "depth": self.depth, "world_T_cam": self.world_T_cam}
 
 
+@dataclass(frozen=True)
+class MemoryCodecs:
+    """The codecs of the MACARONS schema, by kind of content (all lossless).
+
+    images: RGB frames; depth: float16 predicted depth; cloud: S_t points (appended in
+    image order); bits: packed histories and carving states; records: the step pack and
+    the coverage rows; default: everything else (poses, indices)."""
+
+    images: Codec
+    depth: Codec
+    cloud: Codec
+    bits: Codec
+    records: Codec
+    default: Codec
+
+
+def _blosc(cname: str, level: int, shuffle: str, **kwargs) -> Codec:
+    return Codec(compressor=f"blosc-{cname}", level=level, shuffle=shuffle, **kwargs)
+
+
+# What the explorer ships with, and the alternatives benchmarks/bench_memory.py compares it with.
+CODEC_SETS = {
+    "shipped": MemoryCodecs(
+        images=Codec(compressor="zstd", level=1, predictor="delta", transpose=(2, 0, 1)),
+        depth=_blosc("zstd", 1, "bitshuffle", predictor="bitdelta"),
+        cloud=_blosc("zstd", 1, "shuffle", predictor="bitdelta_rows"),
+        bits=_blosc("zstd", 1, "bitshuffle"), records=_blosc("zstd", 1, "shuffle"),
+        default=_blosc("zstd", 1, "shuffle")),
+}
+SHIPPED_CODECS = CODEC_SETS["shipped"]
+COVERAGE_CHUNK_ROWS = 1 << 14
+SURFACE_CHUNK_ROWS = 1 << 14
+
+
 def macarons_schema(height: int, width: int, frames_per_step: int, proxies: int, occupancy_queries: int,
-                    history_bins: int, surface_capacity: int) -> Schema:
-    """The memory schema of MACARONS trajectories (sizes from the explorer config)."""
+                    history_bins: int, surface_capacity: int, steps: int,
+                    codecs: MemoryCodecs = SHIPPED_CODECS) -> Schema:
+    """The memory schema of MACARONS trajectories (sizes from the explorer config).
+
+    One step writes: one chunk per frame array (its n frames), the step pack (every step
+    array but proxy_carving), proxy_carving, and the rows it appends to the surface,
+    filtered and coverage groups (whose chunks several steps share)."""
     n, packed = frames_per_step, (history_bins + 7) // 8
-    images = Codec(predictor="delta", transpose=(2, 0, 1), shuffle="noshuffle")
-    bits = Codec(compressor="blosc-zstd", level=3, shuffle="bitshuffle")
+    c = codecs
+    step = dict(codec=c.records, pack="step")
+    coverage = dict(capacity=steps * proxies, chunk_rows=min(COVERAGE_CHUNK_ROWS, steps * proxies),
+                    append_group="coverage", own_rows=True, pack="coverage", codec=c.records)
+    surface = dict(capacity=surface_capacity, chunk_rows=min(SURFACE_CHUNK_ROWS, surface_capacity),
+                   append_group="surface")
     return Schema(version=SCHEMA_VERSION, arrays=(
-        ArraySpec("proxy_xyz", "slot", (proxies, 3), "float32"),
+        ArraySpec("proxy_xyz", "slot", (proxies, 3), "float32", c.default),
         ArraySpec("box", "slot", (2, 3), "float64"),
         ArraySpec("scale", "slot", (1,), "float64"),
         ArraySpec("K", "slot", (3, 3), "float64"),
         ArraySpec("up", "slot", (3,), "float32"),
-        ArraySpec("rgb", "frame", (height, width, 3), "uint8", images),
-        ArraySpec("depth", "frame", (height, width), "float16", Codec(compressor="zstd", level=3)),
-        ArraySpec("world_T_cam", "frame", (4, 4), "float32"),
-        ArraySpec("view_world_T_cam", "step", (4, 4), "float32"),
-        ArraySpec("pose_index", "step", (2,), "int64"),
-        ArraySpec("margin", "step", (1,), "float32"),
-        ArraySpec("inputs_surface_rows", "step", (1,), "int64"),
-        ArraySpec("inputs_filtered_rows", "step", (1,), "int64"),
-        ArraySpec("proxy_occupancy", "step", (proxies,), "float16"),
-        ArraySpec("proxy_history", "step", (proxies, packed), "uint8", bits),
-        ArraySpec("query_index", "step", (occupancy_queries,), "int32"),
-        ArraySpec("query_count", "step", (1,), "int64"),
-        ArraySpec("query_occupancy", "step", (occupancy_queries,), "uint8", bits),
-        ArraySpec("proxy_carving", "step", (proxies,), "uint8", bits),
-        ArraySpec("coverage_world_T_cam", "step", (n + 1, 4, 4), "float32"),
-        ArraySpec("coverage_target", "step", (n + 1,), "float32"),
-        ArraySpec("surface_xyz", "append", (3,), "float32", capacity=surface_capacity,
-                  append_group="surface"),
-        ArraySpec("surface_frame", "append", (), "int32", capacity=surface_capacity,
-                  append_group="surface"),
-        ArraySpec("filtered_row", "append", (), "int32", capacity=surface_capacity,
+        ArraySpec("rgb", "frame", (height, width, 3), "uint8", c.images),
+        ArraySpec("depth", "frame", (height, width), "float16", c.depth),
+        ArraySpec("world_T_cam", "frame", (4, 4), "float32", c.default),
+        ArraySpec("view_world_T_cam", "step", (4, 4), "float32", **step),
+        ArraySpec("pose_index", "step", (2,), "int64", **step),
+        ArraySpec("margin", "step", (1,), "float32", **step),
+        ArraySpec("inputs_surface_rows", "step", (1,), "int64", **step),
+        ArraySpec("inputs_filtered_rows", "step", (1,), "int64", **step),
+        ArraySpec("query_index", "step", (occupancy_queries,), "int32", **step),
+        ArraySpec("query_count", "step", (1,), "int64", **step),
+        ArraySpec("query_occupancy", "step", (occupancy_queries,), "uint8", **step),
+        ArraySpec("query_history", "step", (occupancy_queries, packed), "uint8", **step),
+        ArraySpec("coverage_world_T_cam", "step", (n + 1, 4, 4), "float32", **step),
+        ArraySpec("coverage_target", "step", (n + 1,), "float32", **step),
+        ArraySpec("proxy_carving", "step", (proxies,), "uint8", c.bits),
+        ArraySpec("surface_xyz", "append", (3,), "float32", c.cloud, **surface),
+        ArraySpec("surface_frame", "append", (), "int32", c.default, **surface),
+        ArraySpec("filtered_row", "append", (), "int32", c.default, capacity=surface_capacity,
                   append_group="filtered"),
+        ArraySpec("coverage_index", "append", (), "int32", **coverage),
+        ArraySpec("coverage_occupancy", "append", (), "float16", **coverage),
+        ArraySpec("coverage_history", "append", (packed,), "uint8", **coverage),
     ))
+
+
+def coverage_candidates(points: np.ndarray, occupancy: np.ndarray, world_T_cams: np.ndarray, K: np.ndarray,
+                        height: int, width: int, max_depth: float, threshold: float) -> np.ndarray:
+    """(c,) int64 increasing: every proxy that models.coverage_sampling.sample_in_frustums could
+    draw for the cameras world_T_cams (C, 4, 4) (normalised): inside one of their frusta within
+    max_depth, with occupancy above threshold; a superset by one pixel and a relative 1e-4 of
+    depth, so the float32 view-space arithmetic of replay (and its rigid augmentations) cannot
+    reach a proxy left out. points (P, 3) normalised, occupancy (P,) as stored (float16).
+    Never empty: with no candidate it keeps proxy 0, which then draws nothing (weight 0),
+    as with all P proxies."""
+    from scenes.camera import project
+
+    points = np.asarray(points, dtype=np.float64)
+    keep = np.asarray(occupancy, dtype=np.float32) >= np.float32(threshold) * np.float32(1 - 1e-3)
+    seen = np.zeros(len(points), dtype=bool)
+    index = np.flatnonzero(keep)
+    for world_T_cam in np.asarray(world_T_cams, dtype=np.float64):
+        if not len(index):
+            break
+        uv, z = project(points[index], world_T_cam, K)
+        inside = ((z > 0) & (z <= max_depth * (1 + 1e-4)) & (uv[:, 0] >= -1) & (uv[:, 0] <= width + 1)
+                  & (uv[:, 1] >= -1) & (uv[:, 1] <= height + 1))
+        seen[index[inside]] = True
+        index = index[~inside]
+    chosen = np.flatnonzero(seen)
+    return chosen if len(chosen) else np.zeros(1, dtype=np.int64)
 
 
 def surface_capacity_of(config, height: int, width: int) -> int:
@@ -189,38 +276,16 @@ def macarons_store_settings(config, height: int, width: int, slots_per_explorer:
                  "surface_capacity": surface_capacity_of(config, height, width), "preset": preset})
 
 
-def explorer_schema(config, models, height: int, width: int) -> Schema:
+def explorer_schema(config, models, height: int, width: int, codecs: MemoryCodecs = SHIPPED_CODECS) -> Schema:
     """macarons_schema from an ExplorerConfig and a ModelsConfig."""
     return macarons_schema(height, width, config.frames_per_step, config.proxies,
                            config.occupancy_queries, models.history.num_bins,
-                           surface_capacity_of(config, height, width))
+                           surface_capacity_of(config, height, width), config.steps, codecs)
 
 
 def read_step(store, explorer_id: int, slot: int, step: int) -> StepRecord:
     """Rebuild a committed step's StepRecord from a memory store's arrays (for checks and tools;
     the learner samples through memory_store.MemorySampler)."""
-    from memory_store import layout
+    from memory_store.reading import read_step as read_memory_step
 
-    schema, settings = store.schema, store.settings
-    prefix = f"{layout.explorer_name(explorer_id)}/{layout.slot_name(slot)}"
-    committed = int(store.read_commit_table(explorer_id)[slot, layout.COMMITTED])
-    if not 0 <= step < committed:
-        raise IndexError(f"{prefix}: step {step} is not committed ({committed} steps are)")
-    steps = store.open_array(f"{prefix}/{layout.STEPS}")[...]
-    ids = steps[step, :layout.STEP_FIXED_COLUMNS]
-    groups = schema.append_groups
-    n = settings.frames_per_step
-
-    def rows(name):
-        spec = schema[name]
-        column = layout.STEP_FIXED_COLUMNS + groups.index(spec.append_group)
-        begin = int(steps[step - 1, column]) if step else 0
-        return store.open_array(f"{prefix}/{name}")[begin:int(steps[step, column])]
-
-    values = {name: store.open_array(f"{prefix}/{name}")[step * n + 1:(step + 1) * n + 1]
-              for name in FRAME_FIELDS}
-    values.update({name: store.open_array(f"{prefix}/{name}")[step] for name in ROW_FIELDS})
-    values.update({name: rows(name) for name in APPEND_FIELDS})
-    return StepRecord(explorer_id=int(ids[layout.STEP_EXPLORER]), trajectory=int(ids[layout.STEP_TRAJECTORY]),
-                      step=int(ids[layout.STEP_INDEX]), weights_version=int(ids[layout.STEP_WEIGHTS]),
-                      **values)
+    return StepRecord.from_memory(read_memory_step(store, explorer_id, slot, step))

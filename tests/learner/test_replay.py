@@ -96,7 +96,7 @@ def test_turned_occupancy_inputs_are_the_turned_scene_seen_from_the_same_camera(
     np.testing.assert_allclose(np.linalg.norm(turned[0].numpy(), axis=1), np.linalg.norm(plain[0].numpy(), axis=1),
                                atol=1e-5)
     assert not np.allclose(turned[0].numpy(), plain[0].numpy(), atol=1e-3)
-    history = unpack_history(batch.arrays["proxy_history"][0][index], hist.num_bins)
+    history = unpack_history(batch.arrays["query_history"][0][:count], hist.num_bins)
     shifted = torch.zeros_like(history)
     for e in range(hist.elevation_bins):
         for a in range(hist.azimuth_bins):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from memory_store import (
-    MemorySampler, MemoryStore, MemoryWriter, RecordError, SamplingKind, WriterStateError,
+    MemorySampler, MemoryStore, MemoryWriter, RecordError, SamplingKind, WriterStateError, read_frames,
 )
 from tests.memory_store import memory_tiny as tiny
 
@@ -56,7 +56,7 @@ def test_same_kind_casts_stored_wrong_kinds_refused(store):
     record = tiny.step_record(0, trajectory, 0)
     frames = dict(record.frames, depth=record.frames["depth"].astype(np.float32))
     writer.write_step(type(record)(**{**record.__dict__, "frames": frames}))
-    stored = store.open_array("explorer_000/slot_00/depth")[1:3]
+    stored = read_frames(store, 0, 0, "depth", 1, 3)
     assert stored.dtype == np.float16 and np.array_equal(stored, record.frames["depth"])
     bad = dict(record.frames, rgb=record.frames["rgb"].astype(np.float32))
     with pytest.raises(RecordError, match="'rgb'.*float32"):
@@ -67,7 +67,7 @@ def test_bad_record_writes_nothing(store):
     writer = MemoryWriter(store, 0)
     trajectory = tiny.begin(writer)
     writer.write_step(tiny.step_record(0, trajectory, 0))
-    before = store.open_array("explorer_000/slot_00/rgb")[3:5].copy()
+    before = read_frames(store, 0, 0, "rgb", 3, 5).copy()
     good = tiny.step_record(0, trajectory, 1)
     cases = [
         ({"row": {**good.row, "occ_index": good.row["occ_index"][:5]}}, "occ_index.*shape"),
@@ -82,7 +82,7 @@ def test_bad_record_writes_nothing(store):
         with pytest.raises(RecordError, match=message):
             writer.write_step(type(good)(**changed))
         assert writer.committed_steps == 1
-        assert np.array_equal(store.open_array("explorer_000/slot_00/rgb")[3:5], before)
+        assert np.array_equal(read_frames(store, 0, 0, "rgb", 3, 5), before)
     with pytest.raises(WriterStateError, match="expects"):
         writer.write_step(tiny.step_record(0, trajectory, 2))
     writer.write_step(good)
@@ -128,7 +128,7 @@ def test_background_writer_copies_records_and_reports_storage_errors(store, monk
     writer.write_step(record)
     record.frames["rgb"][...] = 0  # the caller reuses its buffers at once
     writer.flush()
-    assert np.array_equal(store.open_array("explorer_000/slot_00/rgb")[1:3], expected)
+    assert np.array_equal(read_frames(store, 0, 0, "rgb", 1, 3), expected)
 
     real = writer_module._write_all
     def failing(writes):

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 import pytest
 
-from memory_store import MemoryStore, MemoryWriter
+from memory_store import MemoryStore, MemoryWriter, read_frames
 from workers.explorer import Explorer
 from workers.networks import Networks
 from workers.step_record import (StepRecord, explorer_schema, macarons_store_settings, read_step,
@@ -55,7 +55,7 @@ def test_records_round_trip_through_the_store(written):
     for record in result.records:
         assert (record.explorer_id, record.weights_version) == (3, 7)
         assert_same(record, read_step(store, 3, 0, record.step))
-    frame0 = store.open_array("explorer_003/slot_00/rgb")[0]
+    frame0 = read_frames(store, 3, 0, "rgb", 0, 1)[0]
     np.testing.assert_array_equal(frame0, result.start.rgb)
     proxies = store.open_array("explorer_003/slot_00/proxy_xyz")[...]
     np.testing.assert_array_equal(proxies, result.reconstruction.proxies.points.astype(np.float32))
@@ -80,7 +80,9 @@ def test_schema_sizes_follow_the_config():
     config = explorer_config(steps=4, frames_per_step=3, proxies=123, occupancy_queries=45)
     schema = explorer_schema(config, models, 36, 64)
     assert schema["proxy_xyz"].row_shape == (123, 3)
-    assert schema["proxy_history"].row_shape == (123, 13)
+    assert schema["query_history"].row_shape == (45, 13)
+    assert schema["coverage_history"].row_shape == (13,) and schema["coverage_history"].own_rows
+    assert schema["coverage_index"].capacity == 4 * 123
     assert schema["query_index"].row_shape == (45,)
     assert schema["coverage_target"].row_shape == (4,)
     assert schema["surface_xyz"].capacity == surface_capacity_of(config, 36, 64) == \

@@ -1,0 +1,64 @@
+"""Named reads of one committed step, for tools, checks and single-array lookups (the
+learner's batches go through MemorySampler). They hide the layout: frames chunked per step,
+packs, append offsets. No seqlock here: callers that race a writer check the slot's
+generation themselves (learner.replay.newest_occupancy_targets does)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from memory_store import layout
+from memory_store.records import StepRecord
+from memory_store.store import MemoryStore
+
+
+def _prefix(explorer_id: int, slot: int) -> str:
+    return f"{layout.explorer_name(explorer_id)}/{layout.slot_name(slot)}"
+
+
+def read_step_array(store: MemoryStore, explorer_id: int, slot: int, name: str, step: int) -> np.ndarray:
+    """The row_shape value of step array `name` at `step` (packed or not)."""
+    spec = store.schema[name]
+    if spec.kind != "step":
+        raise ValueError(f"read_step_array reads arrays of kind 'step', {name!r} is {spec.kind!r}")
+    prefix = _prefix(explorer_id, slot)
+    if not spec.pack:
+        return store.open_array(f"{prefix}/{name}")[step]
+    packed = store.open_array(f"{prefix}/{layout.pack_name(spec.pack)}")[step]
+    return layout.unpack_rows(store.schema, spec.pack, packed)[name]
+
+
+def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> StepRecord:
+    """A committed step as the record that wrote it: its n frames, its step rows and the rows
+    it appended (IndexError if the step is not committed)."""
+    schema, settings = store.schema, store.settings
+    prefix = _prefix(explorer_id, slot)
+    committed = int(store.read_commit_table(explorer_id)[slot, layout.COMMITTED])
+    if not 0 <= step < committed:
+        raise IndexError(f"{prefix}: step {step} is not committed ({committed} steps are)")
+    steps = store.open_array(f"{prefix}/{layout.STEPS}")[...]
+    ids = steps[step, :layout.STEP_FIXED_COLUMNS]
+    n = settings.frames_per_step
+    frames = layout.frame_rows(settings, step * n + 1, (step + 1) * n + 1)
+
+    def rows_of(spec) -> slice:
+        column = layout.STEP_FIXED_COLUMNS + schema.append_groups.index(spec.append_group)
+        return slice(int(steps[step - 1, column]) if step else 0, int(steps[step, column]))
+
+    values: dict[str, dict[str, np.ndarray]] = {"frame": {}, "step": {}, "append": {}}
+    for spec in schema.arrays:
+        if spec.kind in ("frame", "step", "append") and not spec.pack:
+            selection = frames if spec.kind == "frame" else step if spec.kind == "step" else rows_of(spec)
+            values[spec.kind][spec.name] = store.open_array(f"{prefix}/{spec.name}")[selection]
+    for pack, members in schema.packs.items():
+        selection = step if members[0].kind == "step" else rows_of(members[0])
+        packed = store.open_array(f"{prefix}/{layout.pack_name(pack)}")[selection]
+        values[members[0].kind].update(layout.unpack_rows(schema, pack, packed))
+    return StepRecord(explorer_id=int(ids[layout.STEP_EXPLORER]), trajectory=int(ids[layout.STEP_TRAJECTORY]),
+                      step=int(ids[layout.STEP_INDEX]), weights_version=int(ids[layout.STEP_WEIGHTS]),
+                      frames=values["frame"], row=values["step"], append=values["append"])
+
+
+def read_frames(store: MemoryStore, explorer_id: int, slot: int, name: str, first: int, stop: int) -> np.ndarray:
+    """Frames first .. stop - 1 of frame array `name` (frame 0: the start frame)."""
+    return store.open_array(f"{_prefix(explorer_id, slot)}/{name}")[layout.frame_rows(store.settings, first, stop)]
