@@ -71,6 +71,12 @@ ALTERNATIVES = {
         cloud=_blosc("zstd", 3, "shuffle", predictor="bitdelta_rows"),
         bits=_blosc("zstd", 3, "bitshuffle"), records=_blosc("zstd", 3, "shuffle"),
         default=_blosc("zstd", 3, "shuffle")),
+    "compact (zstd 19)": MemoryCodecs(
+        images=Codec(compressor="zstd", level=19, predictor="delta", transpose=(2, 0, 1)),
+        depth=Codec(compressor="zstd", level=19, predictor="bitdelta"),
+        cloud=Codec(compressor="zstd", level=19),
+        bits=_blosc("zstd", 9, "bitshuffle"), records=_blosc("zstd", 9, "shuffle"),
+        default=_blosc("zstd", 9, "shuffle")),
 }
 
 

@@ -144,10 +144,11 @@ def stored_arrays(schema: Schema) -> list[tuple[str, ArraySpec]]:
 
 
 def stored_typesize(spec: ArraySpec) -> int:
-    """Blosc's shuffle unit for a stored array: a packed append row (a small record of
-    several members) shuffles by byte position within the row."""
-    if spec.name.startswith("pack_") and spec.kind == "append" and spec.row_shape[0] <= 255:
-        return spec.row_shape[0]
+    """Blosc's shuffle unit for a stored array: a byte row of an append array (a packed
+    record, packed bits) shuffles by byte position within the row."""
+    row_bytes = int(np.prod(spec.row_shape, dtype=np.int64)) * spec.np_dtype.itemsize
+    if spec.kind == "append" and spec.np_dtype == np.uint8 and 1 < row_bytes <= 255:
+        return row_bytes
     return spec.np_dtype.itemsize
 
 

@@ -21,13 +21,13 @@ How the learner replays the three networks from a trajectory slot:
   proxies (tests/learner/test_replay_subsets.py).
 - the newest committed step's proxy_carving updates the targets of queries stored by
   earlier steps (learner.replay.newest_occupancy_targets).
-The small step arrays are stored as one pack (one chunk per step), the coverage rows as
-another; readers see the named arrays.
+The small step arrays are stored as one pack (one chunk per step); readers see the named
+arrays.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -173,9 +173,9 @@ def _blosc(cname: str, level: int, shuffle: str, **kwargs) -> Codec:
 # What the explorer ships with, and the alternatives benchmarks/bench_memory.py compares it with.
 CODEC_SETS = {
     "shipped": MemoryCodecs(
-        images=Codec(compressor="zstd", level=1, predictor="delta", transpose=(2, 0, 1)),
-        depth=_blosc("zstd", 1, "bitshuffle", predictor="bitdelta"),
-        cloud=_blosc("zstd", 1, "shuffle", predictor="bitdelta_rows"),
+        images=_blosc("zstd", 1, "noshuffle", predictor="delta", transpose=(2, 0, 1)),
+        depth=_blosc("zstd", 1, "shuffle", predictor="bitdelta"),
+        cloud=_blosc("zstd", 1, "bitshuffle"),
         bits=_blosc("zstd", 1, "bitshuffle"), records=_blosc("zstd", 1, "shuffle"),
         default=_blosc("zstd", 1, "shuffle")),
 }
@@ -196,7 +196,10 @@ def macarons_schema(height: int, width: int, frames_per_step: int, proxies: int,
     c = codecs
     step = dict(codec=c.records, pack="step")
     coverage = dict(capacity=steps * proxies, chunk_rows=min(COVERAGE_CHUNK_ROWS, steps * proxies),
-                    append_group="coverage", own_rows=True, pack="coverage", codec=c.records)
+                    append_group="coverage", own_rows=True)
+    # Apart, not packed: increasing indices compress 14x with a delta predictor and the
+    # history bits ~20x bit-shuffled by row, against 3.6x for the three packed together.
+    increasing = replace(c.default, predictor="delta")
     surface = dict(capacity=surface_capacity, chunk_rows=min(SURFACE_CHUNK_ROWS, surface_capacity),
                    append_group="surface")
     return Schema(version=SCHEMA_VERSION, arrays=(
@@ -224,9 +227,9 @@ def macarons_schema(height: int, width: int, frames_per_step: int, proxies: int,
         ArraySpec("surface_frame", "append", (), "int32", c.default, **surface),
         ArraySpec("filtered_row", "append", (), "int32", c.default, capacity=surface_capacity,
                   append_group="filtered"),
-        ArraySpec("coverage_index", "append", (), "int32", **coverage),
-        ArraySpec("coverage_occupancy", "append", (), "float16", **coverage),
-        ArraySpec("coverage_history", "append", (packed,), "uint8", **coverage),
+        ArraySpec("coverage_index", "append", (), "int32", increasing, **coverage),
+        ArraySpec("coverage_occupancy", "append", (), "float16", c.default, **coverage),
+        ArraySpec("coverage_history", "append", (packed,), "uint8", c.bits, **coverage),
     ))
 
 
