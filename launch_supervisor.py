@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -19,6 +20,49 @@ from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError
 
 TRAJECTORY_FIELDS = ("explorer", "trajectory", "scene", "start_pose", "steps", "seconds", "steps_per_s",
                      "wait_s", "weights_versions", "auc", "final_coverage")
+RUN_STATE = "run_state.json"
+RUN_STATE_FORMAT = "macarons-run-state/1"
+
+
+def finished_trajectories(run_dir: Path) -> dict[int, int]:
+    """Trajectories each explorer finished in this run folder, over all its sessions: from
+    run_state.json (written atomically after every finished trajectory), else from the rows of
+    metrics/trajectories.csv (runs made before the state file existed); {} for a new run."""
+    path = Path(run_dir) / RUN_STATE
+    if path.is_file():
+        try:
+            state = json.loads(path.read_text())
+            if state.get("format") != RUN_STATE_FORMAT:
+                raise ValueError(f"format {state.get('format')!r}, expected {RUN_STATE_FORMAT!r}")
+            return {int(k): int(v) for k, v in state["finished_trajectories"].items()}
+        except (ValueError, KeyError, TypeError, AttributeError) as error:
+            from conf_errors import ConfigError
+
+            raise ConfigError("resume", f"{path} cannot be read ({error}); it counts the run's finished "
+                                        f"trajectories for the budget") from error
+    rows = Path(run_dir) / "metrics" / "trajectories.csv"
+    counts: dict[int, int] = {}
+    if rows.is_file():
+        with open(rows, newline="") as handle:
+            for row in csv.DictReader(handle):
+                if (row.get("explorer") or "").isdigit():
+                    counts[int(row["explorer"])] = counts.get(int(row["explorer"]), 0) + 1
+    return counts
+
+
+def write_run_state(run_dir: Path, finished: dict[int, int]) -> None:
+    """Atomic: a reader (or a crash) sees the previous state or this one, never a mix."""
+    path = Path(run_dir) / RUN_STATE
+    temporary = path.with_name(f".{RUN_STATE}.tmp")
+    temporary.write_text(json.dumps({"format": RUN_STATE_FORMAT,
+                                     "finished_trajectories": {str(k): v for k, v in sorted(finished.items())}}))
+    os.replace(temporary, path)
+
+
+def remaining_trajectories(budget_per_explorer: int | None, workers: int, finished: dict[int, int]) -> dict:
+    """Explorer -> trajectories still to fly under the budget (None: no trajectories budget)."""
+    return {i: None if budget_per_explorer is None else max(0, budget_per_explorer - finished.get(i, 0))
+            for i in range(workers)}
 
 
 class Supervisor:
@@ -29,6 +73,11 @@ class Supervisor:
         self.status: dict = {}
         self.restarts = {"learner": 0, "explorers": {}}
         self._pids: dict[int, set] = {}
+        self._finished_seen: dict[int, tuple[int | None, int]] = {}     # explorer -> (pid, summaries read)
+        # Finished trajectories per explorer over the run's earlier sessions, then this one.
+        self.finished_before = finished_trajectories(plan.run_dir)
+        self.finished = dict(self.finished_before)
+        self.memory_size = MemorySize(plan.memory_url)
         metrics = plan.run_dir / "metrics"
         (metrics / "coverage").mkdir(parents=True, exist_ok=True)
         self._csv_path = metrics / "trajectories.csv"
@@ -57,9 +106,16 @@ class Supervisor:
         ray.get(learner.start.remote())
         explorers, runs = {}, {}
         per_explorer = plan.budget.trajectories
+        remaining = remaining_trajectories(per_explorer, plan.workers, self.finished_before)
         for i in range(plan.workers if self.task == "train" else 0):
             explorers[i] = remote_explorer(self._specs[1], i, learner)
-            runs[i] = explorers[i].run.remote(per_explorer)
+        # Every explorer builds its first scene, then all start flying at once (a build beside
+        # a flight would only slow that flight down).
+        flying = [i for i in explorers if remaining[i] != 0]
+        prepared = [explorers[i].prepare.remote() for i in flying]
+        ray.wait(prepared, num_returns=len(prepared), timeout=600)
+        for i in flying:
+            runs[i] = explorers[i].run.remote(remaining[i])
         reason = "budget"
         display = _Display(plan.progress and sys.stdout.isatty())
         try:
@@ -67,7 +123,8 @@ class Supervisor:
                 while True:
                     self._watch_runs(explorers, runs, per_explorer)
                     self._poll(learner, explorers)
-                    display.update(self.progress, self.status, self.trajectories)
+                    display.update(self.progress, self.status, self.trajectories,
+                                   self.memory_size.get() if display.enabled else None)
                     if self.status.get("error"):
                         raise RuntimeError(f"the learner failed: {self.status['error']}")
                     if self.task == "train" and not runs:
@@ -87,7 +144,9 @@ class Supervisor:
         self._csv_file.close()
         if self._board is not None:
             self._board.close()
-        return {"reason": reason, "seconds": time.monotonic() - began, "task": self.task,
+        memory = self.memory_size.get(now=float("inf"))       # fresh at the end
+        return {"reason": reason, "seconds": time.monotonic() - began, "task": self.task, "memory": memory,
+                "finished_trajectories": {str(k): v for k, v in sorted(self.finished.items())},
                 "learner": learner_summary, "explorers": self.progress, "restarts": self.restarts,
                 "trajectories": [self.trajectories[k] for k in sorted(self.trajectories)]}
 
@@ -108,8 +167,7 @@ class Supervisor:
                 # with its next trajectory. Restarts are counted by process ids (see _poll).
                 if isinstance(error, ActorUnavailableError):
                     time.sleep(0.5)
-                done = sum(1 for (e, _) in self.trajectories if e == i)
-                remaining = None if per_explorer is None else max(0, per_explorer - done)
+                remaining = remaining_trajectories(per_explorer, self.plan.workers, self.finished)[i]
                 if remaining == 0:
                     del runs[i]
                 else:
@@ -117,7 +175,8 @@ class Supervisor:
 
     def _poll(self, learner, explorers) -> None:
         refs = {explorers[i].progress.remote(): i for i in explorers}
-        refs_finished = {explorers[i].finished.remote(): i for i in explorers}
+        refs_finished = {explorers[i].finished.remote(self._finished_seen.get(i, (None, 0))[1]): i
+                         for i in explorers}
         status_ref = learner.status.remote()
         everything = list(refs) + list(refs_finished) + [status_ref]
         ready, _ = ray.wait(everything, num_returns=len(everything), timeout=self.plan.poll_s)
@@ -132,8 +191,14 @@ class Supervisor:
                 self._pids.setdefault(i, set()).add(value["pid"])
                 self.restarts["explorers"][i] = len(self._pids[i]) - 1
             elif ref in refs_finished:
-                for summary in value:
+                i, (pid, summaries) = refs_finished[ref], value
+                seen_pid, seen = self._finished_seen.get(i, (None, 0))
+                if seen_pid is not None and pid != seen_pid:
+                    self._finished_seen[i] = (pid, 0)      # a restarted process: ask it for all
+                    continue
+                for summary in summaries:
                     self._record(summary)
+                self._finished_seen[i] = (pid, seen + len(summaries))
         if status_ref in ready:
             try:
                 self.status = ray.get(status_ref)
@@ -152,9 +217,12 @@ class Supervisor:
         coverage = summary.get("coverage")
         row = {k: summary.get(k) for k in TRAJECTORY_FIELDS}
         row["final_coverage"] = coverage[-1] if coverage else None
-        self.trajectories[key] = {**row, "weights_versions": summary["weights_versions"]}
+        timing = {k: summary[k] for k in ("cpu_s", "thread_cpu_s", "began_at", "ended_at") if k in summary}
+        self.trajectories[key] = {**row, "weights_versions": summary["weights_versions"], **timing}
         self._csv.writerow([json.dumps(row[k]) if isinstance(row[k], list) else row[k] for k in TRAJECTORY_FIELDS])
         self._csv_file.flush()
+        self.finished[key[0]] = self.finished.get(key[0], 0) + 1
+        write_run_state(self.plan.run_dir, self.finished)
         if coverage:
             name = f"explorer{summary['explorer']:03d}_trajectory{summary['trajectory']:05d}.json"
             (self.plan.run_dir / "metrics" / "coverage" / name).write_text(json.dumps(summary))
@@ -216,6 +284,54 @@ class Supervisor:
         return dict(self.status)
 
 
+class MemorySize:
+    """What the memory holds, for the live display: committed steps and kept trajectories (the
+    commit tables, one small read per explorer) re-read at most every counts_every_s; stored
+    bytes (a walk over the store's files) at most every bytes_every_s."""
+
+    def __init__(self, url: str, counts_every_s: float = 2.0, bytes_every_s: float = 30.0):
+        self.url, self.counts_every_s, self.bytes_every_s = url, counts_every_s, bytes_every_s
+        self._store = None
+        self._value = {"committed_steps": 0, "trajectories": 0, "inserted_steps": 0, "bytes": 0}
+        self._counts_at = self._bytes_at = -float("inf")
+
+    def get(self, now: float | None = None) -> dict:
+        from memory_store import MemoryStore, layout
+
+        now = time.monotonic() if now is None else now
+        if now - self._counts_at >= self.counts_every_s:
+            self._store = self._store or MemoryStore.open(self.url, read_only=True)
+            steps = trajectories = inserted = 0
+            for explorer in self._store.explorer_ids():
+                table = self._store.read_commit_table(explorer)
+                used = table[:-1, layout.TRAJECTORY] >= 0
+                steps += int(table[:-1][used, layout.COMMITTED].sum())
+                trajectories += int(used.sum())
+                inserted += int(table[-1, layout.TOTAL_STEPS])
+            self._value.update(committed_steps=steps, trajectories=trajectories, inserted_steps=inserted)
+            self._counts_at = now
+        if now - self._bytes_at >= self.bytes_every_s:
+            self._store = self._store or MemoryStore.open(self.url, read_only=True)
+            self._value["bytes"] = self._store.stored_bytes()
+            self._bytes_at = now
+        return dict(self._value)
+
+
+def learner_caption(status: dict, memory: dict | None) -> str:
+    """The learner's line of the live display: updates per network, last losses, samples per
+    insert, weights version, lag, and what the memory holds."""
+    updates = status.get("updates") or {}
+    inserts = status.get("inserts") or 0
+    per_insert = {k: f"{v / inserts:.2f}" for k, v in updates.items()} if inserts else {}
+    losses = {k: (f"{v:.4f}" if v is not None else "-") for k, v in (status.get("last_loss") or {}).items()}
+    line = (f"learner: updates {updates} losses {losses} samples/insert {per_insert} version {status.get('version')} "
+            f"inserts {inserts} lag {status.get('lag', 0):.1f} updates/s {status.get('updates_per_s', 0):.2f}")
+    if memory is not None:
+        line += (f"\nmemory: {memory['committed_steps']} steps in {memory['trajectories']} kept trajectories "
+                 f"({memory['inserted_steps']} ever inserted), {memory['bytes'] / 2**20:.1f} MiB")
+    return line
+
+
 class _Display:
     """A live rich table per explorer and for the learner (only on a terminal)."""
 
@@ -235,7 +351,7 @@ class _Display:
         if self.live is not None:
             self.live.__exit__(*exc)
 
-    def update(self, progress: dict, status: dict, trajectories: dict) -> None:
+    def update(self, progress: dict, status: dict, trajectories: dict, memory: dict | None = None) -> None:
         if self.live is None:
             return
         from rich.table import Table
@@ -248,8 +364,5 @@ class _Display:
             table.add_row(str(i), str(p.get("scene")), str(p.get("trajectory")), str(p.get("step")),
                           f"{p.get('steps_per_s', 0):.2f}", str(p.get("version")), f"{p.get('wait_s', 0):.0f}",
                           str(p.get("finished")))
-        losses = {k: (f"{v:.4f}" if v is not None else "-") for k, v in (status.get("last_loss") or {}).items()}
-        table.caption = (f"learner: updates {status.get('updates')} losses {losses} version {status.get('version')} "
-                         f"inserts {status.get('inserts')} lag {status.get('lag', 0):.1f} "
-                         f"updates/s {status.get('updates_per_s', 0):.2f}")
+        table.caption = learner_caption(status, memory)
         self.live.update(table)

@@ -104,6 +104,12 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     cpus = ray_section.get("num_cpus")
     if cpus is not None and (isinstance(cpus, bool) or not isinstance(cpus, int) or cpus < 1):
         raise ConfigError("ray.num_cpus", f"must be an integer >= 1 or null, got {cpus!r}")
+    threads = {}
+    for who in ("explorer", "learner"):
+        value = ray_section.get(f"{who}_threads")
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ConfigError(f"ray.{who}_threads", f"must be an integer >= 1 or null (automatic), got {value!r}")
+        threads[who] = value or 1
     coverage = None
     if train.get("log_coverage", False):
         coverage = EvaluationConfig.from_dict(plain["evaluation"], policy="random", seed=seed).coverage
@@ -113,10 +119,12 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
         raise ConfigError("fault", f"must be null or {{explorer: i, after_steps: s}}, got {fault!r}")
     settings = replay_settings(explorer, models, scenes.camera, learner_config.augmentation)
     learner_spec = LearnerSpec(config=learner_config, settings=settings, memory=memory, memory_url=url,
-                               run_dir=str(run_dir), seed=seed, stop_when_caught_up=(task == "replay"))
+                               run_dir=str(run_dir), seed=seed, stop_when_caught_up=(task == "replay"),
+                               threads=threads["learner"])
     explorer_spec = ExplorerSpec(explorer=explorer, models=models, memory=memory, scenes=scenes,
                                  memory_url=url, run_dir=str(run_dir), workers=max(workers, 1), seed=seed,
-                                 coverage=coverage, fault=fault)
+                                 coverage=coverage, fault=fault, threads=threads["explorer"],
+                                 profile_dir=ray_section.get("profile_dir"))
     return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
                       poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
@@ -171,13 +179,25 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
         raise ConfigError("memory.url", str(error)) from error
     inserted_before = _inserted(store)
     checkpoint = plan.run_dir / "checkpoints" / "latest.pt"
+    state = None
     if checkpoint.exists():
         from learner.checkpoint import CheckpointError, load_checkpoint
 
         try:
-            load_checkpoint(checkpoint)
+            state = load_checkpoint(checkpoint)
         except CheckpointError as error:
             raise ConfigError("resume", f"the run's learner checkpoint cannot be continued: {error}") from error
+    if task == "train" and plan.budget.trajectories is not None:
+        from launch_supervisor import finished_trajectories, remaining_trajectories
+
+        finished = finished_trajectories(plan.run_dir)
+        if not any(remaining_trajectories(plan.budget.trajectories, plan.workers, finished).values()):
+            # The run's budget was spent in earlier sessions: no Ray, no new trajectory.
+            return _finish({"reason": "budget already reached", "seconds": 0.0, "task": task,
+                            "finished_trajectories": {str(k): v for k, v in sorted(finished.items())},
+                            "learner": _checkpoint_status(state, checkpoint), "explorers": {},
+                            "restarts": {"learner": 0, "explorers": {}},
+                            "trajectories": _run_trajectories(plan.run_dir)}, plan, store, inserted_before)
     import signal
 
     import ray
@@ -199,13 +219,40 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
     finally:
         if owned:
             ray.shutdown()
+    return _finish(summary, plan, store, inserted_before)
+
+
+def _finish(summary: dict, plan: SystemPlan, store, inserted_before: int) -> dict:
     summary["inserted_steps_before"] = inserted_before
+    summary["explorer_threads"] = plan.explorer.threads
     summary["inserted_steps"] = _inserted(store)
     aucs = [t["auc"] for t in summary["trajectories"] if t.get("auc") is not None]
     summary["objective"] = float(sum(aucs[-plan.workers:]) / len(aucs[-plan.workers:])) if aucs else None
     (plan.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     _print_summary(summary, plan)
     return summary
+
+
+def _checkpoint_status(state: dict | None, path: Path) -> dict | None:
+    """The learner's counters as its checkpoint holds them (what a stopped learner would say)."""
+    if state is None:
+        return None
+    return {"updates": dict(state["updates"]), "version": int(state["version"]),
+            "last_loss": dict(state.get("last_loss") or {}), "checkpoint": str(path)}
+
+
+def _run_trajectories(run_dir: Path) -> list[dict]:
+    """Every finished trajectory of the run, as metrics/trajectories.csv lists them."""
+    path = run_dir / "metrics" / "trajectories.csv"
+    if not path.is_file():
+        return []
+    rows = []
+    with open(path, newline="") as handle:
+        for row in csv.DictReader(handle):
+            auc = row.get("auc")
+            rows.append({**row, "explorer": int(row["explorer"]), "trajectory": int(row["trajectory"]),
+                         "auc": float(auc) if auc not in (None, "") else None})
+    return rows
 
 
 def _inserted(store) -> int:
@@ -215,6 +262,8 @@ def _inserted(store) -> int:
 def _print_summary(summary: dict, plan: SystemPlan) -> None:
     learner = summary.get("learner") or {}
     lines = [f"run finished ({summary['reason']}) in {summary['seconds']:.0f} s",
+             f"  trajectories finished per explorer, all sessions of the run: "
+             f"{summary.get('finished_trajectories') or {}}",
              f"  steps committed: {summary['inserted_steps']} (this run: "
              f"{summary['inserted_steps'] - summary['inserted_steps_before']})",
              f"  updates: {learner.get('updates')}  weights version {learner.get('version')}",
@@ -223,6 +272,10 @@ def _print_summary(summary: dict, plan: SystemPlan) -> None:
     if aucs:
         lines.append(f"  AUC of the last training trajectories (ground truth): "
                      + ", ".join(f"{a:.3f}" for a in aucs[-plan.workers:]))
+    memory = summary.get("memory")
+    if memory:
+        lines.append(f"  memory: {memory['committed_steps']} steps in {memory['trajectories']} kept trajectories, "
+                     f"{memory['bytes'] / 2**20:.1f} MiB")
     lines.append(f"  written to {plan.run_dir} (memory {plan.memory_url}, checkpoints/, metrics/, "
                  f"tensorboard/, summary.json)")
     print("\n".join(lines))

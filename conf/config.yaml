@@ -19,9 +19,14 @@ budget:
   trajectories: 1
   minutes: 45
 # Ray: address null starts a local Ray with num_cpus (null: all cores); `ray.address=auto` joins a cluster.
+# explorer_threads / learner_threads: torch threads of each explorer / of the learner (null: automatic).
 ray:
   address: null
   num_cpus: null
+  explorer_threads: null
+  learner_threads: null
+  # A folder: each explorer actor writes a CPU profile (cProfile, thread time) of its flight there.
+  profile_dir: null
 
 hydra:
   job:

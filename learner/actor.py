@@ -24,9 +24,11 @@ class LearnerActor:
     def start(self) -> bool:
         return self.service.start()
 
+    @ray.method(enable_task_events=False)     # asked by every explorer every step
     def status(self) -> dict:
         return self.service.status()
 
+    @ray.method(enable_task_events=False)
     def weights_ref(self) -> tuple[int, list]:
         """(version, [ObjectRef of the state dicts]); the ref is put once per version (inside a
         list so Ray hands over the reference, not the weights)."""

@@ -46,11 +46,13 @@ class MetricsLog:
         folder = Path(run_dir) / "metrics"
         folder.mkdir(parents=True, exist_ok=True)
         self.path = folder / "learner.csv"
-        fresh = not self.path.exists()
+        # Empty counts as new: a learner killed before its first flush leaves an empty file.
+        fresh = not self.path.exists() or self.path.stat().st_size == 0
         self._file = open(self.path, "a", newline="")
         self._csv = csv.writer(self._file)
         if fresh:
             self._csv.writerow(self.FIELDS)
+            self._file.flush()
         try:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -110,8 +112,11 @@ class LearnerService:
         self.caught_up = False
         self.error: str | None = None
         self.began = time.monotonic()
+        self.cpu_at_start = time.process_time()
         self.updates_at_start = self.learner.total_updates
         self._lock = threading.Lock()
+        self._inserts_lock = threading.Lock()
+        self._inserts_read, self._inserts_read_at = 0, -1e9
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -130,13 +135,18 @@ class LearnerService:
     def _run(self) -> None:
         from memory_store.errors import SampleTimeout
 
+        if self.learner.limiter.frozen and not self.spec.stop_when_caught_up:
+            # Nothing will ever be owed: no polling of the memory, which would take CPU
+            # from the explorers (frozen runs are how exploration throughput is measured).
+            self._stopping.wait()
+            return
         try:
             idle_since = None
             while not self._stopping.is_set():
-                self.inserts = self.learner.sampler.inserted_steps()
+                self.inserts = self._inserted_steps()
                 try:
                     with self._lock:
-                        result = self.learner.train_step(self.inserts, self._unavailable())
+                        result = self._train_step()
                 except SampleTimeout:
                     result = None            # not enough committed frames for a window yet
                 if result is None:
@@ -153,6 +163,24 @@ class LearnerService:
             import traceback
 
             self.error = f"{error!r}\n{traceback.format_exc()}"
+
+    def _train_step(self) -> UpdateResult | None:
+        """The update the rate limiter asks for, if any. The memory is scanned for kinds with
+        no item yet only when some update is owed (the idle learner polls cheaply)."""
+        learner = self.learner
+        if learner.limiter.next_network(learner.updates, self.inserts) is None:
+            return None
+        return learner.train_step(self.inserts, self._unavailable())
+
+    def _inserted_steps(self, max_age_s: float = 0.0) -> int:
+        """Steps committed by all explorers: the memory's totals, read again when the last read
+        is older than max_age_s (explorers ask every step; one read serves them all)."""
+        now = time.monotonic()
+        with self._inserts_lock:
+            if now - self._inserts_read_at > max_age_s:
+                self._inserts_read = self.learner.sampler.inserted_steps()
+                self._inserts_read_at = now
+            return self._inserts_read
 
     def _unavailable(self) -> set[str]:
         """Kinds with no item in the memory yet (a depth window needs m + 2 frames of one slot)."""
@@ -182,7 +210,7 @@ class LearnerService:
         learner = self.learner
         elapsed = max(time.monotonic() - self.began, 1e-9)
         # Fresh, not the training thread's last look: it may be busy in a long update.
-        self.inserts = max(self.inserts, learner.sampler.inserted_steps())
+        self.inserts = max(self.inserts, self._inserted_steps(max_age_s=self.spec.config.wait_s))
         return {
             "version": learner.version, "updates": dict(learner.updates), "total_updates": learner.total_updates,
             "last_loss": dict(learner.last_loss), "inserts": int(self.inserts),
@@ -190,6 +218,7 @@ class LearnerService:
             "may_insert": learner.explorers_may_insert(self.inserts),
             "updates_per_s": (learner.total_updates - self.updates_at_start) / elapsed,
             "waiting_s": self.waiting_s, "started": self._thread is not None,
+            "cpu_s": time.process_time() - self.cpu_at_start,
             "caught_up": self.caught_up, "restored": self.restored, "error": self.error,
             "pid": os.getpid(),
         }

@@ -33,14 +33,38 @@ class ExplorerActor:
     def __init__(self, spec: ExplorerSpec, explorer_id: int, learner):
         self.service = ExplorerService(spec, explorer_id, _RayLink(learner))
 
-    def run(self, trajectories: int | None) -> list[dict]:
-        return self.service.run(trajectories)
+    def prepare(self) -> str:
+        return self.service.prepare()
 
+    def run(self, trajectories: int | None) -> list[dict]:
+        folder = self.service.spec.profile_dir
+        if folder is None:
+            return self.service.run(trajectories)
+        # CPU profile of the flying thread (ray.profile_dir): thread_time, so the other
+        # processes on the machine do not show up in it.
+        import cProfile
+        import os
+        import time
+        from pathlib import Path
+
+        profile = cProfile.Profile(time.thread_time)
+        try:
+            return profile.runcall(self.service.run, trajectories)
+        finally:
+            Path(folder).mkdir(parents=True, exist_ok=True)
+            profile.dump_stats(str(Path(folder) / f"explorer{self.service.explorer_id}_{os.getpid()}.prof"))
+
+    @ray.method(enable_task_events=False)     # polled: no task events for the GCS to digest
     def progress(self) -> dict:
         return self.service.progress()
 
-    def finished(self) -> list[dict]:
-        return list(self.service.finished)
+    @ray.method(enable_task_events=False)
+    def finished(self, since: int = 0) -> tuple[int, list[dict]]:
+        """(process id, summaries of the trajectories finished by this process after the first
+        `since`): the supervisor asks only for new ones, and starts again at 0 after a restart."""
+        import os
+
+        return os.getpid(), list(self.service.finished[since:])
 
     def stop(self) -> bool:
         self.service.stop()

@@ -26,7 +26,8 @@ class ExplorerSpec:
     """explorer, models, memory, scenes: the rooms' typed configs; coverage: an
     evaluation CoverageConfig to log the ground-truth coverage of each finished trajectory
     (None: not logged); run_dir: the run folder; fault: {"explorer", "after_steps"} makes that
-    explorer's process exit once (tests)."""
+    explorer's process exit once (tests); threads: torch threads of the process; profile_dir:
+    where the actor writes a cProfile of each run() (None: no profile)."""
 
     explorer: object
     models: object
@@ -39,6 +40,7 @@ class ExplorerSpec:
     coverage: object = None
     threads: int = 1
     fault: dict | None = None
+    profile_dir: str | None = None
 
 
 class StopRequested(Exception):
@@ -140,6 +142,12 @@ class ExplorerService:
             self._points = {}
         return self._scenes[index]
 
+    def prepare(self) -> str:
+        """Build the scene of the next trajectory now (run() would build it first thing), so
+        that explorers started together also fly together; returns the scene's name."""
+        number = self.writer.next_trajectory
+        return self._scene(self.share[number % len(self.share)]).name
+
     def run(self, trajectories: int | None) -> list[dict]:
         """Fly `trajectories` trajectories (None: until stop()); returns their summaries."""
         done = []
@@ -151,6 +159,7 @@ class ExplorerService:
             seed = int(np.random.SeedSequence([self.spec.seed, self.explorer_id, number]).generate_state(1)[0])
             self.current = {"scene": scene.name, "trajectory": number, "step": 0}
             began, steps_before, wait_before = time.monotonic(), self.steps, self.wait_s
+            cpu_before, thread_cpu_before, began_at = time.process_time(), time.thread_time(), time.time()
             versions_before = set(self.versions_used)
             self.versions_used = set()
             try:
@@ -165,6 +174,11 @@ class ExplorerService:
                        "steps": self.steps - steps_before, "seconds": seconds,
                        "steps_per_s": (self.steps - steps_before) / max(seconds, 1e-9),
                        "wait_s": self.wait_s - wait_before,
+                       # CPU seconds of the whole process (writer threads included) and of the
+                       # flying thread alone: per step, robust to other load on the machine.
+                       "cpu_s": time.process_time() - cpu_before,
+                       "thread_cpu_s": time.thread_time() - thread_cpu_before,
+                       "began_at": began_at, "ended_at": time.time(),
                        "weights_versions": sorted(self.versions_used),
                        "pose_indices": result.pose_indices.tolist()}
             self.versions_used |= versions_before

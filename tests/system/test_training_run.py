@@ -5,6 +5,7 @@ import csv
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -15,7 +16,8 @@ from memory_store import MemoryStore, check
 
 from system_config import ROOT, compose_config
 
-TINY = ("preset=tiny", "train.progress=false", "budget.trajectories=1", "budget.minutes=null")
+TINY_NO_BUDGET = ("preset=tiny", "train.progress=false", "budget.minutes=null")
+TINY = (*TINY_NO_BUDGET, "budget.trajectories=1")
 STEPS = 5
 
 
@@ -103,11 +105,39 @@ def test_training_trajectories_log_a_ground_truth_coverage_curve(smoke_run):
         assert json.loads(f.read_text())["auc"] == pytest.approx(curve.mean())
 
 
+def test_the_display_shows_the_memory_size_and_rereads_it_only_when_due(smoke_run, monkeypatch):
+    from launch_supervisor import MemorySize, learner_caption
+
+    run_dir, summary = smoke_run
+    store = MemoryStore.open(run_dir / "memory.zarr", read_only=True)
+    stats = store.stats().values()
+    size = MemorySize(str(run_dir / "memory.zarr"), counts_every_s=2.0, bytes_every_s=30.0)
+    walks = []
+    original = MemoryStore.stored_bytes
+    monkeypatch.setattr(MemoryStore, "stored_bytes", lambda self, prefix="": walks.append(prefix) or original(self, prefix))
+    value = size.get(now=100.0)
+    assert value == {"committed_steps": sum(s.committed_steps for s in stats), "trajectories": sum(s.trajectories for s in stats),
+                     "inserted_steps": summary["inserted_steps"], "bytes": original(store)}
+    assert value["committed_steps"] == 2 * STEPS and value["trajectories"] == 2 and value["bytes"] > 0
+    for now in (100.5, 110.0, 129.9):
+        assert size.get(now=now) == value
+    assert walks == [""]                   # one walk of the store in 30 s of refreshes
+    size.get(now=130.0)
+    assert len(walks) == 2
+    assert summary["memory"] == value      # the summary's, taken at the end of the run
+    caption = learner_caption(summary["learner"], value)
+    mib = f"{value['bytes'] / 2**20:.1f} MiB"
+    assert f"{2 * STEPS} steps in 2 kept trajectories" in caption and mib in caption
+    assert "samples/insert {'depth': '1.00', 'occupancy': '1.00', 'coverage': '1.00'}" in caption
+
+
 def test_resume_continues_counters_and_memory(smoke_run):
     run_dir, before = smoke_run
-    cfg = compose_config(*TINY, f"resume={run_dir}", "workers=2")
+    # The budget counts the run's trajectories: 2 per explorer, 1 already flown, so 1 more each.
+    cfg = compose_config(*TINY_NO_BUDGET, "budget.trajectories=2", f"resume={run_dir}", "workers=2")
     assert dispatch(cfg) == 0
     after = json.loads((run_dir / "summary.json").read_text())
+    assert after["finished_trajectories"] == {"0": 2, "1": 2}
     assert after["inserted_steps_before"] == before["inserted_steps"]
     assert after["inserted_steps"] == 2 * before["inserted_steps"]
     assert after["learner"]["updates"] == {n: after["inserted_steps"] for n in ("depth", "occupancy", "coverage")}
@@ -117,6 +147,27 @@ def test_resume_continues_counters_and_memory(smoke_run):
     depth = [int(r["update"]) for r in rows if r["network"] == "depth"]
     assert depth == list(range(1, after["inserted_steps"] + 1))
     assert check(str(run_dir / "memory.zarr")).ok
+
+
+def test_resuming_a_finished_run_stops_at_once_with_its_summary(smoke_run, capsys):
+    run_dir, _ = smoke_run
+    before = json.loads((run_dir / "summary.json").read_text())
+    state = json.loads((run_dir / "run_state.json").read_text())
+    assert state["finished_trajectories"] == {"0": 2, "1": 2}
+    began = time.monotonic()
+    cfg = compose_config(*TINY_NO_BUDGET, "budget.trajectories=2", f"resume={run_dir}", "workers=2")
+    assert dispatch(cfg) == 0
+    assert time.monotonic() - began < 20            # no explorer, no learner was started
+    after = json.loads((run_dir / "summary.json").read_text())
+    assert after["reason"] == "budget already reached"
+    assert after["inserted_steps"] == after["inserted_steps_before"] == before["inserted_steps"]
+    assert after["learner"]["updates"] == before["learner"]["updates"]
+    assert after["learner"]["version"] == before["learner"]["version"]
+    assert len(after["trajectories"]) == 4              # the run's, from metrics/trajectories.csv
+    assert after["objective"] == pytest.approx(np.mean([t["auc"] for t in after["trajectories"]][-2:]))
+    assert "budget already reached" in capsys.readouterr().out
+    rows = list(csv.DictReader(open(run_dir / "metrics" / "learner.csv")))
+    assert len(rows) == 3 * before["inserted_steps"]
 
 
 def test_a_killed_explorer_is_restarted_and_the_store_checks_clean(ray_session, tmp_path):
