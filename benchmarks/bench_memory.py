@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import pickle
 import shutil
 import sys
 import tempfile
@@ -53,7 +54,7 @@ from workers.depth_source import DepthSource
 from workers.explorer import build_step_record, supervised_queries
 from workers.margins import carving_margin
 from workers.reconstruction import Reconstruction, unvisited_first
-from workers.step_record import (CODEC_SETS, MemoryCodecs, StepRecord, Trajectory0, _blosc,
+from workers.step_record import (CODEC_SETS, MemoryCodecs, StepRecord, StoredSurfaceOrder, Trajectory0, _blosc,
                                  explorer_schema, macarons_store_settings)
 from memory_store.schema import Codec
 
@@ -111,14 +112,22 @@ def stand_in_occupancy(recon: Reconstruction, threshold: float, rng: np.random.G
     return np.clip(base + wave + 0.01 * rng.normal(size=len(p)), 0, 1).astype(np.float32)
 
 
-def fly(preset_name: str, steps: int, seed: int = 0):
-    """(Trajectory0, [StepRecord], config, models, scene, seconds): one trajectory (module doc)."""
-    values = preset(preset_name)
-    values["explorer"]["steps"] = steps
-    scenes = ScenesConfig.from_dict({"procedural": [{"family": "castle", "seed": 0}]}, values["camera"])
-    scene = load_scenes(scenes)[0]
-    config = ExplorerConfig.from_dict(values["explorer"], preset_margin())
-    models = ModelsConfig.from_dict(values["models"])
+def fly(preset_name: str, steps: int, seed: int = 0, cache: str | None = None):
+    """(Trajectory0, [StepRecord], config, models, scene, seconds): one trajectory (module doc);
+    kept in / read from the pickle `cache` when given (flying 100 paper steps takes minutes)."""
+    if cache:
+        path = Path(cache) / f"flown_{preset_name}_{steps}_{seed}.pkl"
+        if path.exists():
+            with open(path, "rb") as f:
+                start, records, seconds = pickle.load(f)
+            config, models, scene = _settings(preset_name, steps)
+            return start, records, config, models, scene, seconds
+        out = fly(preset_name, steps, seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as f:
+            pickle.dump((out[0], out[1], out[5]), f, protocol=pickle.HIGHEST_PROTOCOL)
+        return out
+    config, models, scene = _settings(preset_name, steps)
     began = time.perf_counter()
     rng = np.random.default_rng(seed)
     recon = Reconstruction(scene.box, scene.K, scene.height, scene.width, config, models, None,
@@ -137,6 +146,7 @@ def fly(preset_name: str, steps: int, seed: int = 0):
         world_T_cam=first.world_T_cam.astype(np.float32))
     threshold = models.coverage.occupancy_threshold
     records, visited, current = [], [pose], first.world_T_cam
+    surface_order = StoredSurfaceOrder(recon.box_minimum, recon.box_maximum, recon.surface.capacity)
     written_surface = written_filtered = 0
     for step in range(steps):
         inputs_surface, inputs_filtered = recon.surface.count, len(recon.surface.filtered_rows)
@@ -164,11 +174,19 @@ def fly(preset_name: str, steps: int, seed: int = 0):
         recon.refill(everything=(step + 1) % config.refill_every == 0)
         records.append(build_step_record(recon, 0, 0, step, step // 10, perceived, current, pose, target, margin,
                                          inputs_surface, inputs_filtered, occupancy, history, query_index,
-                                         occupied, known, written_surface, written_filtered))
+                                         occupied, known, written_surface, written_filtered, surface_order))
         written_surface, written_filtered = recon.surface.count, len(recon.surface.filtered_rows)
         pose, current = target, perceived[-1].world_T_cam
         visited.append(pose)
     return start, records, config, models, scene, time.perf_counter() - began
+
+
+def _settings(preset_name: str, steps: int):
+    values = preset(preset_name)
+    values["explorer"]["steps"] = steps
+    scenes = ScenesConfig.from_dict({"procedural": [{"family": "castle", "seed": 0}]}, values["camera"])
+    scene = load_scenes(scenes)[0]
+    return ExplorerConfig.from_dict(values["explorer"], preset_margin()), ModelsConfig.from_dict(values["models"]), scene
 
 
 def preset_margin() -> dict:
@@ -220,7 +238,7 @@ def raw_bytes(start: Trajectory0, records) -> int:
 
 
 def bench_write(args, workdir: Path):
-    start, records, config, models, scene, flown = fly("paper", args.steps)
+    start, records, config, models, scene, flown = fly("paper", args.steps, cache=args.content_cache)
     H, W, S = scene.height, scene.width, len(records)
     raw = raw_bytes(start, records)
     rows_cov = [len(r.coverage_index) for r in records]
@@ -231,6 +249,8 @@ def bench_write(args, workdir: Path):
           f"queries per step median {int(np.median(queries))}")
     settings = macarons_store_settings(config, H, W, slots_per_explorer=10, preset="paper")
     codec_sets = {"shipped": CODEC_SETS["shipped"], **ALTERNATIVES}
+    if not args.with_compact:
+        codec_sets.pop("compact (zstd 19)")
     schemas = {name: explorer_schema(config, models, H, W, codecs) for name, codecs in codec_sets.items()}
     writers = (*schemas, "numpy.save")
     if args.zarr_workers:
@@ -298,7 +318,7 @@ def bench_write(args, workdir: Path):
 
 
 def bench_sample(args, workdir: Path):
-    start, records, config, models, scene, flown = fly("cpu", args.sample_steps, seed=1)
+    start, records, config, models, scene, flown = fly("cpu", args.sample_steps, seed=1, cache=args.content_cache)
     H, W = scene.height, scene.width
     settings = macarons_store_settings(config, H, W, slots_per_explorer=5, preset="cpu")
     store = MemoryStore.create(workdir / "cpu" / "memory.zarr", explorer_schema(config, models, H, W), settings)
@@ -344,6 +364,10 @@ def main(argv=None):
     parser.add_argument("--explorer-ms", type=float, default=400.0, help="explorer work per step (background test)")
     parser.add_argument("--wait-steps", type=int, default=20)
     parser.add_argument("--zarr-workers", type=int, default=0, help="zarr threading.max_workers (0: zarr's default)")
+    parser.add_argument("--with-compact", action="store_true",
+                        help="also the zstd 19 set (minutes per trajectory on 2 cores)")
+    parser.add_argument("--content-cache", default=None,
+                        help="folder keeping the flown trajectories (pickles) between runs")
     parser.add_argument("--dir", default=None, help="work folder (default: a temporary one, removed after)")
     parser.add_argument("--skip-write", action="store_true")
     parser.add_argument("--skip-sample", action="store_true")

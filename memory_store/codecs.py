@@ -89,3 +89,75 @@ class BitDeltaCodec(ArrayArrayCodec):
 
 # Readers of a store find the codec by name in its metadata: importing memory_store registers it.
 register_codec(BITDELTA, BitDeltaCodec)
+
+
+GREENDELTA = "macarons.greendelta"
+
+
+def greendelta_encode(values: np.ndarray, channel_axis: int) -> np.ndarray:
+    """uint8 colour planes: red and blue minus green (mod 256), then differences along the last
+    axis (image rows). Colour channels of a natural image move together, so their
+    differences to green are small: ~15 % fewer bytes than the row delta alone on rendered
+    RGB (benchmarks/bench_memory.py)."""
+    x = np.moveaxis(np.ascontiguousarray(values), channel_axis, 0)
+    y = np.empty_like(x)
+    y[1] = x[1]
+    y[0] = x[0] - x[1]
+    y[2] = x[2] - x[1]
+    d = y.copy()
+    d[..., 1:] = y[..., 1:] - y[..., :-1]
+    return np.ascontiguousarray(np.moveaxis(d, 0, channel_axis))
+
+
+def greendelta_decode(encoded: np.ndarray, channel_axis: int) -> np.ndarray:
+    """Inverse of greendelta_encode (uint8 arithmetic wraps, so it is exact)."""
+    d = np.moveaxis(np.ascontiguousarray(encoded), channel_axis, 0)
+    y = np.cumsum(d, axis=-1, dtype=np.uint8)
+    x = np.empty_like(y)
+    x[1] = y[1]
+    x[0] = y[0] + y[1]
+    x[2] = y[2] + y[1]
+    return np.ascontiguousarray(np.moveaxis(x, 0, channel_axis))
+
+
+@dataclass(frozen=True)
+class GreenDeltaCodec(ArrayArrayCodec):
+    """zarr array-to-array codec applying greendelta_encode to every uint8 chunk whose axis
+    `channel_axis` holds the 3 colour channels. Shape and dtype are kept."""
+
+    is_fixed_size = True
+    channel_axis: int = 1
+
+    def __init__(self, channel_axis: int = 1):
+        object.__setattr__(self, "channel_axis", int(channel_axis))
+
+    @classmethod
+    def from_dict(cls, data) -> "GreenDeltaCodec":
+        _, configuration = parse_named_configuration(data, GREENDELTA, require_configuration=False)
+        return cls(**(configuration or {}))
+
+    def to_dict(self) -> dict:
+        return {"name": GREENDELTA, "configuration": {"channel_axis": self.channel_axis}}
+
+    def resolve_metadata(self, chunk_spec: ArraySpec) -> ArraySpec:
+        return chunk_spec
+
+    def _encode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
+        encoded = greendelta_encode(chunk_array.as_numpy_array(), self.channel_axis)
+        return chunk_spec.prototype.nd_buffer.from_numpy_array(encoded)
+
+    def _decode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
+        decoded = greendelta_decode(chunk_array.as_numpy_array(), self.channel_axis)
+        return chunk_spec.prototype.nd_buffer.from_numpy_array(decoded)
+
+    async def _encode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
+        return self._encode_sync(chunk_array, chunk_spec)
+
+    async def _decode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
+        return self._decode_sync(chunk_array, chunk_spec)
+
+    def compute_encoded_size(self, input_byte_length: int, _chunk_spec: ArraySpec) -> int:
+        return input_byte_length
+
+
+register_codec(GREENDELTA, GreenDeltaCodec)

@@ -26,7 +26,7 @@ import numpy as np
 from zarr.codecs import BloscCodec, TransposeCodec, ZstdCodec
 from zarr.codecs import Delta as DeltaCodec
 
-from memory_store.codecs import BitDeltaCodec
+from memory_store.codecs import BitDeltaCodec, GreenDeltaCodec
 from memory_store.schema import ArraySpec, Schema, StoreSettings
 
 STAMP_KEY = "macarons_memory"
@@ -181,6 +181,11 @@ def zarr_codecs(spec: ArraySpec, typesize: int | None = None) -> tuple[list, lis
             filters.append(DeltaCodec(dtype=spec.np_dtype.str))
     elif codec.predictor in ("bitdelta", "bitdelta_rows"):
         filters.append(BitDeltaCodec(axis=-1 if codec.predictor == "bitdelta" else 0))
+    elif codec.predictor == "greendelta":
+        lead = 0 if spec.kind == "slot" else 1
+        colour = len(spec.row_shape) - 1
+        position = codec.transpose.index(colour) if codec.transpose is not None else colour
+        filters.append(GreenDeltaCodec(channel_axis=lead + position))
     if codec.compressor == "none":
         compressors: list = []
     elif codec.compressor == "zstd":

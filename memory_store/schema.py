@@ -34,7 +34,7 @@ import numpy as np
 KINDS = ("slot", "frame", "step", "append")
 COMPRESSORS = ("none", "zstd", "blosc-zstd", "blosc-lz4")
 SHUFFLES = ("noshuffle", "shuffle", "bitshuffle")
-PREDICTORS = ("none", "delta", "bitdelta", "bitdelta_rows")
+PREDICTORS = ("none", "delta", "bitdelta", "bitdelta_rows", "greendelta")
 # Bumped whenever the on-disk layout written by this package changes meaning.
 # 2: frames chunked per step (frame f at row f + n - 1), packs.
 LAYOUT_VERSION = 2
@@ -55,7 +55,9 @@ class Codec:
       differences of the bit patterns along the last axis (any dtype, lossless; made for
       smooth float images such as predicted depth, see memory_store/codecs.py);
       "bitdelta_rows" the same between consecutive rows (axis 0 of a chunk: points
-      appended in image order). All come after the optional transpose.
+      appended in image order); "greendelta" (uint8 rows whose last axis is 3 colour
+      channels): red and blue minus green, then differences along the chunk's last axis.
+      All come after the optional transpose.
     transpose: an order of the row axes (e.g. (2, 0, 1) to store an (H, W, 3) image
       channel-first so that the delta runs along image rows), or None.
     """
@@ -144,6 +146,8 @@ class ArraySpec:
         object.__setattr__(self, "dtype", dtype.name)
         if self.codec.predictor == "delta" and dtype.kind not in "iu":
             raise ValueError(f"array {self.name!r}: the delta predictor is lossless only on integers")
+        if self.codec.predictor == "greendelta" and (dtype != np.uint8 or not shape or shape[-1] != 3):
+            raise ValueError(f"array {self.name!r}: greendelta needs uint8 rows whose last axis is 3 colours")
         if self.codec.transpose is not None and len(self.codec.transpose) != len(shape):
             raise ValueError(f"array {self.name!r}: transpose {self.codec.transpose} vs row_shape {shape}")
         if self.kind == "append":

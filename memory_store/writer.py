@@ -81,6 +81,8 @@ class MemoryWriter:
         self._slot: int | None = None
         self._trajectory: int | None = None
         self._ends: np.ndarray = np.zeros(len(self.schema.append_groups), dtype=np.int64)
+        self._tails: dict[str, np.ndarray] = {}   # rows of each append array's last chunk so far
+        self._stored_specs = dict(layout.stored_arrays(self.schema))
         self._capacity = {
             g: next(a.capacity for a in self.schema.of_kind("append") if a.append_group == g)
             for g in self.schema.append_groups
@@ -159,6 +161,7 @@ class MemoryWriter:
         generation = int(row[layout.GENERATION])
         self._slot, self._trajectory = slot, trajectory
         self._ends[:] = 0
+        self._tails = {}
 
         def store_it():
             self._write_table(invalidated)
@@ -215,18 +218,17 @@ class MemoryWriter:
         planned += [(name, step, data) for name, data in rows.items() if not schema[name].pack]
         for s in schema.of_kind("append"):
             g = schema.append_groups.index(s.append_group)
-            start = int(self._ends[g])
             if added[g] and not s.pack:
-                planned.append((s.name, slice(start, start + int(added[g])), appends[s.name]))
+                planned.append((s.name, *self._whole_chunks(s.name, int(self._ends[g]), appends[s.name])))
         for pack, members in schema.packs.items():
             if members[0].kind == "step":
                 planned.append((layout.pack_name(pack), step, layout.pack_rows(schema, pack, rows, ())))
                 continue
             g = schema.append_groups.index(members[0].append_group)
-            k, start = int(added[g]), int(self._ends[g])
+            k = int(added[g])
             if k:
-                planned.append((layout.pack_name(pack), slice(start, start + k),
-                                layout.pack_rows(schema, pack, appends, (k,))))
+                planned.append((layout.pack_name(pack), *self._whole_chunks(
+                    layout.pack_name(pack), int(self._ends[g]), layout.pack_rows(schema, pack, appends, (k,)))))
         self._ends = self._ends + added
         step_row = np.concatenate([
             np.array([self.explorer_id, self._trajectory, step, weights_version], dtype=np.int64), self._ends,
@@ -275,6 +277,27 @@ class MemoryWriter:
         self.close()
 
     # ---- internals ------------------------------------------------------------------------
+    def _whole_chunks(self, name: str, start: int, rows: np.ndarray) -> tuple[slice, np.ndarray]:
+        """(selection, data) appending `rows` at row `start` of append array `name` as whole
+        chunks: the rows of the last chunk written so far come from memory and the chunk's
+        unused end is zeros (past every committed end offset, so nobody reads it), which
+        spares zarr reading and decoding a partial chunk before rewriting it."""
+        spec = self._stored_specs[name]
+        chunk = layout.array_chunks(spec, self.settings)[0]
+        capacity = layout.array_shape(spec, self.settings)[0]
+        first, end = (start // chunk) * chunk, start + len(rows)
+        tail = self._tails.get(name)
+        if tail is None or len(tail) != start - first:
+            if start != first:   # no tail in memory: a partial write, zarr merges
+                return slice(start, end), rows
+            tail = rows[:0]
+        stop = min(-(-end // chunk) * chunk, capacity)
+        data = np.concatenate([tail, rows, np.zeros((stop - end, *rows.shape[1:]), dtype=rows.dtype)])
+        last = (end // chunk) * chunk
+        self._tails[name] = data[last - first:end - first].copy()
+        return slice(first, stop), data
+
+
     def _open_or_create_group(self) -> zarr.Group:
         root = self.store.root
         K = self.settings.slots_per_explorer

@@ -30,7 +30,7 @@ from workers.depth_source import DepthSource, GroundTruthDepth, NetworkDepth
 from workers.margins import carving_margin
 from workers.networks import Networks
 from workers.reconstruction import Reconstruction, choose_best, unvisited_first
-from workers.step_record import StepRecord, Trajectory0, coverage_candidates
+from workers.step_record import StepRecord, StoredSurfaceOrder, Trajectory0, coverage_candidates
 
 
 @dataclass(frozen=True)
@@ -125,6 +125,7 @@ class Explorer:
                                attrs={"start_pose": pose, "depth": self.depth_mode}),
                 start.slot_arrays(), start.frame0())
 
+        surface_order = StoredSurfaceOrder(recon.box_minimum, recon.box_maximum, recon.surface.capacity)
         visited = [pose]
         records = []
         written_surface = 0
@@ -159,7 +160,7 @@ class Explorer:
             record = self._record(
                 trajectory, step, recon, perceived, current, pose, target, margin, inputs_surface,
                 inputs_filtered, occupancy, history_packed, query_index, occupied, known,
-                written_surface, written_filtered)
+                written_surface, written_filtered, surface_order)
             written_surface = recon.surface.count
             written_filtered = len(recon.surface.filtered_rows)
             if self.writer is not None:
@@ -183,11 +184,11 @@ class Explorer:
 
     def _record(self, trajectory, step, recon, perceived, current, pose, target, margin,
                 inputs_surface, inputs_filtered, occupancy, history_packed, query_index, occupied,
-                known, written_surface, written_filtered) -> StepRecord:
+                known, written_surface, written_filtered, surface_order) -> StepRecord:
         return build_step_record(
             recon, self.explorer_id, trajectory, step, self.weights_version, perceived, current, pose, target,
             margin, inputs_surface, inputs_filtered, occupancy.numpy(), history_packed, query_index, occupied,
-            known, written_surface, written_filtered)
+            known, written_surface, written_filtered, surface_order)
 
 
 def supervised_queries(recon: Reconstruction, new_surface: np.ndarray, margin: float, carving_threshold: float,
@@ -207,12 +208,14 @@ def build_step_record(recon: Reconstruction, explorer_id: int, trajectory: int, 
                       perceived: list, current: np.ndarray, pose: int, target: int, margin: float,
                       inputs_surface: int, inputs_filtered: int, occupancy: np.ndarray,
                       history_packed: np.ndarray, query_index: np.ndarray, occupied: np.ndarray,
-                      known: np.ndarray, written_surface: int, written_filtered: int) -> StepRecord:
+                      known: np.ndarray, written_surface: int, written_filtered: int,
+                      surface_order: StoredSurfaceOrder) -> StepRecord:
     """The StepRecord of one NBV step (layout and replay recipe: workers/step_record.py).
 
     occupancy (P,) and history_packed (P, B) as they were when the step decided (its start);
     occupied / known (P,) bool the carving after its frames; written_*: rows of S_t / S'_t
-    already recorded by earlier steps."""
+    already recorded by earlier steps; surface_order: the trajectory's stored order of S_t
+    rows (this step's new rows are added to it)."""
     cfg = recon.config
     height, width = recon.height, recon.width
     q = cfg.occupancy_queries
@@ -223,6 +226,7 @@ def build_step_record(recon: Reconstruction, explorer_id: int, trajectory: int, 
     query_history = np.zeros((q, history_packed.shape[1]), dtype=np.uint8)
     query_history[:len(query_index)] = history_packed[query_index]
     surface = recon.surface
+    stored = surface_order.add(written_surface, surface.points[written_surface:surface.count])
     poses = np.stack([p.world_T_cam for p in perceived])
     coverage_cameras = np.concatenate([current[None], poses]).astype(np.float32)
     occupancy16 = np.asarray(occupancy, dtype=np.float16)
@@ -246,9 +250,9 @@ def build_step_record(recon: Reconstruction, explorer_id: int, trajectory: int, 
         proxy_carving=(known.astype(np.uint8) + occupied.astype(np.uint8)),
         coverage_world_T_cam=coverage_cameras,
         coverage_target=np.array([0.0] + [p.gain for p in perceived], dtype=np.float32),
-        surface_xyz=surface.points[written_surface:surface.count].copy(),
-        surface_frame=surface.frame[written_surface:surface.count].copy(),
-        filtered_row=surface.filtered_rows[written_filtered:].astype(np.int32),
+        surface_xyz=surface.points[written_surface:surface.count][stored],
+        surface_frame=surface.frame[written_surface:surface.count][stored],
+        filtered_row=surface_order.stored(surface.filtered_rows[written_filtered:]).astype(np.int32),
         coverage_index=coverage_index.astype(np.int32),
         coverage_occupancy=occupancy16[coverage_index],
         coverage_history=history_packed[coverage_index],

@@ -60,8 +60,9 @@ class StepRecord:
       1 empty, 2 occupied): the newest committed step updates the targets of queries
       stored by earlier steps (paper: "update the value of points already stored").
     coverage_world_T_cam: (n + 1, 4, 4) float32; coverage_target: (n + 1,) float32.
-    surface_xyz: (k, 3) float32 new S_t rows; surface_frame: (k,) int32 frame of each row.
-    filtered_row: (j,) int32 S_t rows that joined S'_t during this step.
+    surface_xyz: (k, 3) float32 new S_t rows (stored in Z-order, StoredSurfaceOrder);
+      surface_frame: (k,) int32 frame of each row.
+    filtered_row: (j,) int32 stored S_t rows that joined S'_t during this step.
     coverage_index: (c,) int32 proxies the coverage replay can draw (coverage_candidates),
       increasing; coverage_occupancy: (c,) float16 their occupancy predicted at the step's
       start; coverage_history: (c, B) uint8 their packed histories then.
@@ -173,9 +174,9 @@ def _blosc(cname: str, level: int, shuffle: str, **kwargs) -> Codec:
 # What the explorer ships with, and the alternatives benchmarks/bench_memory.py compares it with.
 CODEC_SETS = {
     "shipped": MemoryCodecs(
-        images=_blosc("zstd", 1, "noshuffle", predictor="delta", transpose=(2, 0, 1)),
+        images=_blosc("zstd", 1, "noshuffle", predictor="greendelta", transpose=(2, 0, 1)),
         depth=_blosc("zstd", 1, "shuffle", predictor="bitdelta"),
-        cloud=_blosc("zstd", 1, "bitshuffle"),
+        cloud=_blosc("zstd", 1, "shuffle", predictor="bitdelta_rows"),
         bits=_blosc("zstd", 1, "bitshuffle"), records=_blosc("zstd", 1, "shuffle"),
         default=_blosc("zstd", 1, "shuffle")),
 }
@@ -231,6 +232,41 @@ def macarons_schema(height: int, width: int, frames_per_step: int, proxies: int,
         ArraySpec("coverage_occupancy", "append", (), "float16", c.default, **coverage),
         ArraySpec("coverage_history", "append", (packed,), "uint8", c.bits, **coverage),
     ))
+
+
+def morton_codes(points: np.ndarray, minimum: np.ndarray, maximum: np.ndarray, bits: int = 10) -> np.ndarray:
+    """(N,) uint64 Z-order codes of points (N, 3) on a 2^bits grid over the box (clipped)."""
+    cells = (1 << bits) - 1
+    grid = np.clip((np.asarray(points, np.float64) - minimum) / np.maximum(maximum - minimum, 1e-12) * cells,
+                   0, cells).astype(np.uint64)
+    code = np.zeros(len(grid), dtype=np.uint64)
+    for bit in range(bits):
+        for axis in range(3):
+            code |= ((grid[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    return code
+
+
+class StoredSurfaceOrder:
+    """Where the memory stores each row of S_t: every step's new rows in Z-order of their
+    points, so that neighbours on the surface sit next to each other (the depth network's
+    points arrive in the random order sample_surface_points draws them, which leaves the
+    float32 cloud nearly incompressible: 1.1x against 1.4x in Z-order, bit-delta coded).
+    filtered_row names stored rows, so S'_t = surface_xyz[filtered_row] is the explorer's
+    S'_t, point for point and in its order; only S_t's own row order differs."""
+
+    def __init__(self, box_minimum: np.ndarray, box_maximum: np.ndarray, capacity: int):
+        self.minimum = np.asarray(box_minimum, dtype=np.float64)
+        self.maximum = np.asarray(box_maximum, dtype=np.float64)
+        self.stored_row = np.zeros(int(capacity), dtype=np.int64)
+
+    def add(self, first_row: int, points: np.ndarray) -> np.ndarray:
+        """The order (k,) in which the new rows first_row .. first_row + k - 1 are stored."""
+        order = np.argsort(morton_codes(points, self.minimum, self.maximum), kind="stable")
+        self.stored_row[first_row + order] = first_row + np.arange(len(order))
+        return order
+
+    def stored(self, rows: np.ndarray) -> np.ndarray:
+        return self.stored_row[np.asarray(rows, dtype=np.int64)]
 
 
 def coverage_candidates(points: np.ndarray, occupancy: np.ndarray, world_T_cams: np.ndarray, K: np.ndarray,

@@ -54,3 +54,32 @@ def test_stored_through_zarr_and_read_back_by_a_fresh_open(tmp_path):
     steps = MemorySampler(sampler.store, {"s": SamplingKind("step", ("cloud",))}, prefetch_depth=0)
     assert steps.read("s", 0, trajectory, 0).ragged["cloud"].item(0).tobytes() == cloud[:3].tobytes()
     assert steps.read("s", 0, trajectory, 1).ragged["cloud"].item(0).tobytes() == cloud.tobytes()
+
+
+def test_greendelta_is_exact_and_helps_on_correlated_colours(tmp_path):
+    from memory_store.codecs import greendelta_decode, greendelta_encode
+
+    rng = np.random.default_rng(1)
+    noise = rng.integers(0, 256, size=(2, 3, 5, 7), dtype=np.uint8)
+    for axis in (1, 3):
+        assert greendelta_decode(greendelta_encode(noise, axis), axis).tobytes() == noise.tobytes()
+    # Channels sharing one texture (brightness) with small colour offsets: red/blue minus green
+    # leaves the offsets, which compress far better than the channels' own row differences.
+    texture = rng.integers(0, 200, size=(64, 96)).astype(np.int64)
+    image = np.stack([texture + 20, texture, texture + 40 + rng.integers(0, 2, texture.shape)]).astype(np.uint8)
+    codec = Blosc("zstd", 1, Blosc.NOSHUFFLE)
+    row_delta = image.copy()
+    row_delta[..., 1:] = image[..., 1:] - image[..., :-1]
+    assert len(codec.encode(greendelta_encode(image[None], 1))) < 0.75 * len(codec.encode(row_delta))
+    schema = Schema(version=1, arrays=(ArraySpec("rgb", "frame", (6, 8, 3), "uint8",
+                                                 Codec(predictor="greendelta", transpose=(2, 0, 1))),))
+    settings = StoreSettings(slots_per_explorer=1, steps_per_trajectory=1, frames_per_step=2)
+    store = MemoryStore.create(tmp_path / "m.zarr", schema, settings)
+    frames = rng.integers(0, 256, size=(3, 6, 8, 3), dtype=np.uint8)
+    writer = MemoryWriter(store, 0)
+    writer.begin_trajectory(TrajectoryMeta(0, "s", 0, 0), {}, {"rgb": frames[0]})
+    writer.write_step(StepRecord(0, 0, 0, 0, frames={"rgb": frames[1:]}))
+    from memory_store import read_frames
+    assert read_frames(MemoryStore.open(tmp_path / "m.zarr"), 0, 0, "rgb", 0, 3).tobytes() == frames.tobytes()
+    with pytest.raises(ValueError, match="greendelta"):
+        ArraySpec("x", "frame", (6, 8), "uint8", Codec(predictor="greendelta"))

@@ -68,8 +68,14 @@ def test_replayed_surface_state_matches_the_explorer(written):
     surface = np.concatenate([r.surface_xyz for r in records])
     filtered = np.concatenate([r.filtered_row for r in records])
     recon = result.reconstruction
-    np.testing.assert_array_equal(surface, recon.surface.points[:recon.surface.count])
-    np.testing.assert_array_equal(filtered, recon.surface.filtered_rows)
+    # S'_t point for point and in order; S_t itself is stored step by step in Z-order.
+    np.testing.assert_array_equal(surface[filtered], recon.surface.filtered())
+    assert len(surface) == recon.surface.count
+    begin = 0
+    for r in records:
+        block = recon.surface.points[begin:begin + len(r.surface_xyz)]
+        np.testing.assert_array_equal(np.sort(r.surface_xyz, axis=0), np.sort(block, axis=0))
+        begin += len(r.surface_xyz)
     for r in records:
         assert 0 < r.inputs_filtered_rows[0] <= len(filtered)
         assert r.inputs_surface_rows[0] <= len(surface)
@@ -129,3 +135,19 @@ def test_new_weights_reach_the_next_trajectory():
     assert result.records[0].weights_version == 12
     for name, tensor in newer["occupancy"].items():
         assert torch.equal(explorer.networks.occupancy.state_dict()[name], tensor)
+
+
+def test_stored_surface_order_is_a_z_order_permutation_within_each_step():
+    from workers.step_record import StoredSurfaceOrder, morton_codes
+
+    rng = np.random.default_rng(0)
+    order = StoredSurfaceOrder(np.zeros(3), np.ones(3), capacity=50)
+    first, second = rng.random((20, 3)), rng.random((30, 3))
+    a, b = order.add(0, first), order.add(20, second)
+    assert sorted(a) == list(range(20)) and sorted(b) == list(range(30))
+    assert np.all(np.diff(morton_codes(second[b], np.zeros(3), np.ones(3)).astype(np.int64)) >= 0)
+    stored = np.concatenate([first[a], second[b]])
+    rows = rng.permutation(50)[:17]                       # any S_t rows, e.g. S'_t's
+    np.testing.assert_array_equal(stored[order.stored(rows)], np.concatenate([first, second])[rows])
+    # Z-order: the code interleaves x, y, z bits (x lowest).
+    assert morton_codes(np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), np.zeros(3), np.ones(3), bits=1).tolist() == [1, 2, 4]
