@@ -211,7 +211,9 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
     if owned and plan.ray_address:
         ray.init(address=plan.ray_address, include_dashboard=False)
     elif owned:
-        ray.init(num_cpus=plan.ray_cpus or os.cpu_count(), include_dashboard=False)
+        # Ray's own metrics are not used here; collecting them costs its agents CPU beside the explorers.
+        ray.init(num_cpus=plan.ray_cpus or os.cpu_count(), include_dashboard=False,
+                 _system_config={"enable_metrics_collection": False})
     try:
         from launch_supervisor import Supervisor
 

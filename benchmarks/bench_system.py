@@ -212,9 +212,16 @@ def run_outside_ray(preset: str, workers: int, steps: int, folder: Path, threads
     context = multiprocessing.get_context("spawn")
     barrier, results = context.Barrier(workers), context.Queue()
     processes = [context.Process(target=_fly_alone, args=(plan.explorer, i, barrier, results)) for i in range(workers)]
+    # As Ray does for its actors: BLAS/OpenMP pools of one thread (torch's count is spec.threads).
+    saved = os.environ.get("OMP_NUM_THREADS")
+    os.environ["OMP_NUM_THREADS"] = "1"
     with CpuSampler(os.getpid()) as sampler:
         for process in processes:
             process.start()
+        if saved is None:
+            os.environ.pop("OMP_NUM_THREADS")
+        else:
+            os.environ["OMP_NUM_THREADS"] = saved
         summaries = [results.get(timeout=3600) for _ in processes]
         for process in processes:
             process.join()
