@@ -66,14 +66,18 @@ ALTERNATIVES = {
         images=_blosc("lz4", 1, "noshuffle"), depth=_blosc("lz4", 1, "bitshuffle"),
         cloud=_blosc("lz4", 1, "shuffle"), bits=_blosc("lz4", 1, "bitshuffle"),
         records=_blosc("lz4", 1, "shuffle"), default=_blosc("lz4", 1, "shuffle")),
+    "zstd 1, no predictors": MemoryCodecs(
+        images=_blosc("zstd", 1, "noshuffle"), depth=_blosc("zstd", 1, "bitshuffle"),
+        cloud=_blosc("zstd", 1, "shuffle"), bits=_blosc("zstd", 1, "bitshuffle"),
+        records=_blosc("zstd", 1, "shuffle"), default=_blosc("zstd", 1, "shuffle")),
     "zstd 3 + predictors": MemoryCodecs(
-        images=Codec(compressor="zstd", level=3, predictor="delta", transpose=(2, 0, 1)),
-        depth=_blosc("zstd", 3, "bitshuffle", predictor="bitdelta"),
+        images=_blosc("zstd", 3, "noshuffle", predictor="greendelta", transpose=(2, 0, 1)),
+        depth=_blosc("zstd", 3, "shuffle", predictor="bitdelta"),
         cloud=_blosc("zstd", 3, "shuffle", predictor="bitdelta_rows"),
         bits=_blosc("zstd", 3, "bitshuffle"), records=_blosc("zstd", 3, "shuffle"),
         default=_blosc("zstd", 3, "shuffle")),
     "compact (zstd 19)": MemoryCodecs(
-        images=Codec(compressor="zstd", level=19, predictor="delta", transpose=(2, 0, 1)),
+        images=Codec(compressor="zstd", level=19, predictor="greendelta", transpose=(2, 0, 1)),
         depth=Codec(compressor="zstd", level=19, predictor="bitdelta"),
         cloud=Codec(compressor="zstd", level=19),
         bits=_blosc("zstd", 9, "bitshuffle"), records=_blosc("zstd", 9, "shuffle"),

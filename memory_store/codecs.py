@@ -11,6 +11,7 @@ bit pattern (NaN and infinities included).
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,11 +78,13 @@ class BitDeltaCodec(ArrayArrayCodec):
         decoded = bitdelta_decode(chunk_array.as_numpy_array(), self.axis)
         return chunk_spec.prototype.nd_buffer.from_numpy_array(decoded)
 
+    # In a worker thread, not on zarr's event loop: numpy releases the GIL, so the chunks of
+    # one step are predicted in parallel with each other and with blosc.
     async def _encode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        return self._encode_sync(chunk_array, chunk_spec)
+        return await asyncio.to_thread(self._encode_sync, chunk_array, chunk_spec)
 
     async def _decode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        return self._decode_sync(chunk_array, chunk_spec)
+        return await asyncio.to_thread(self._decode_sync, chunk_array, chunk_spec)
 
     def compute_encoded_size(self, input_byte_length: int, _chunk_spec: ArraySpec) -> int:
         return input_byte_length
@@ -150,11 +153,13 @@ class GreenDeltaCodec(ArrayArrayCodec):
         decoded = greendelta_decode(chunk_array.as_numpy_array(), self.channel_axis)
         return chunk_spec.prototype.nd_buffer.from_numpy_array(decoded)
 
+    # In a worker thread, not on zarr's event loop: numpy releases the GIL, so the chunks of
+    # one step are predicted in parallel with each other and with blosc.
     async def _encode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        return self._encode_sync(chunk_array, chunk_spec)
+        return await asyncio.to_thread(self._encode_sync, chunk_array, chunk_spec)
 
     async def _decode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        return self._decode_sync(chunk_array, chunk_spec)
+        return await asyncio.to_thread(self._decode_sync, chunk_array, chunk_spec)
 
     def compute_encoded_size(self, input_byte_length: int, _chunk_spec: ArraySpec) -> int:
         return input_byte_length

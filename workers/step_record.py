@@ -21,8 +21,9 @@ How the learner replays the three networks from a trajectory slot:
   proxies (tests/learner/test_replay_subsets.py).
 - the newest committed step's proxy_carving updates the targets of queries stored by
   earlier steps (learner.replay.newest_occupancy_targets).
-The small step arrays are stored as one pack (one chunk per step); readers see the named
-arrays.
+S_t's rows are stored per step in Z-order (StoredSurfaceOrder) and filtered_row names
+stored rows, so S'_t comes back point for point and in the explorer's order. The small step
+arrays are stored as one pack (one chunk per step); readers see the named arrays.
 """
 
 from __future__ import annotations
