@@ -151,3 +151,27 @@ def test_stored_surface_order_is_a_z_order_permutation_within_each_step():
     np.testing.assert_array_equal(stored[order.stored(rows)], np.concatenate([first, second])[rows])
     # Z-order: the code interleaves x, y, z bits (x lowest).
     assert morton_codes(np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), np.zeros(3), np.ones(3), bits=1).tolist() == [1, 2, 4]
+
+
+def test_a_store_of_the_previous_schema_is_refused_with_what_differs(tmp_path):
+    from dataclasses import replace as changed
+
+    from memory_store import StoreMismatchError
+    from memory_store import layout
+    from workers.step_record import SCHEMA_VERSION
+
+    models = models_config()
+    config = explorer_config(steps=2, proxies=50, occupancy_queries=8)
+    schema = explorer_schema(config, models, 36, 64)
+    settings = macarons_store_settings(config, 36, 64, slots_per_explorer=1)
+    old = changed(schema, version=SCHEMA_VERSION - 1,
+                  arrays=tuple(a for a in schema.arrays if a.name != "query_history"))
+    store = MemoryStore.create(tmp_path / "old.zarr", old, settings)
+    stamp = dict(store.root.attrs[layout.STAMP_KEY], layout_version=1)
+    store.root.attrs[layout.STAMP_KEY] = stamp                # written by the previous layout too
+    with pytest.raises(StoreMismatchError) as refused:
+        MemoryStore.open(tmp_path / "old.zarr", schema, settings)
+    message = str(refused.value)
+    assert f"schema.version: store has {SCHEMA_VERSION - 1}, run has {SCHEMA_VERSION}" in message
+    assert "schema.arrays.query_history: missing in the store" in message
+    assert "layout_version: store has 1, this code writes 2" in message
