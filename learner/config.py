@@ -9,23 +9,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from conf_errors import ConfigError
+from conf_errors import ConfigError, reject_unknown, section_mapping
 
 NETWORKS = ("depth", "occupancy", "coverage")
-
-
-def _mapping(value, key: str) -> dict:
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise ConfigError(key, f"must be a mapping, got {value!r}")
-    return dict(value)
-
-
-def _unknown(d: Mapping, known, key: str) -> None:
-    extra = sorted(set(d) - set(known))
-    if extra:
-        raise ConfigError(f"{key}.{extra[0]}", f"unknown key (known: {sorted(known)})")
 
 
 def _int(d: Mapping, key: str, section: str, default, minimum: int) -> int:
@@ -52,8 +38,8 @@ def _float(d: Mapping, key: str, section: str, default, low: float = 0.0, high: 
 
 
 def _per_network(d, section: str, default: Mapping, parse) -> dict:
-    d = _mapping(d, section)
-    _unknown(d, NETWORKS, section)
+    d = section_mapping(d, section)
+    reject_unknown(d, NETWORKS, section)
     return {name: parse(d, name, section, default[name]) for name in NETWORKS}
 
 
@@ -70,8 +56,8 @@ class ReplayConfig:
 
     @classmethod
     def from_dict(cls, d) -> "ReplayConfig":
-        d = _mapping(d, "replay")
-        _unknown(d, NETWORKS, "replay")
+        d = section_mapping(d, "replay")
+        reject_unknown(d, NETWORKS, "replay")
         return cls(**{n: _int(d, n, "replay", getattr(cls, n), 0) for n in NETWORKS})
 
     def ratio(self, name: str) -> int:
@@ -98,8 +84,8 @@ class AugmentationConfig:
     @classmethod
     def from_dict(cls, d) -> "AugmentationConfig":
         section = "learner.augmentation"
-        d = _mapping(d, section)
-        _unknown(d, ("brightness", "contrast", "saturation", "hue", "mirror_probability",
+        d = section_mapping(d, section)
+        reject_unknown(d, ("brightness", "contrast", "saturation", "hue", "mirror_probability",
                       "rotation_probability"), section)
         return cls(brightness=_float(d, "brightness", section, 0.2, 0, 1),
                    contrast=_float(d, "contrast", section, 0.2, 0, 1),
@@ -125,8 +111,8 @@ class InitialisationConfig:
     @classmethod
     def from_dict(cls, d) -> "InitialisationConfig":
         section = "learner.initialisation"
-        d = _mapping(d, section)
-        _unknown(d, ("iterations", "cubes", "surface_points", "proxies", "cameras", "lr"), section)
+        d = section_mapping(d, section)
+        reject_unknown(d, ("iterations", "cubes", "surface_points", "proxies", "cameras", "lr"), section)
         return cls(iterations=_int(d, "iterations", section, 100, 0),
                    cubes=_int(d, "cubes", section, 4, 1),
                    surface_points=_int(d, "surface_points", section, 2000, 16),
@@ -163,8 +149,8 @@ class LearnerConfig:
     @classmethod
     def from_dict(cls, d, replay=None) -> "LearnerConfig":
         section = "learner"
-        d = _mapping(d, section)
-        _unknown(d, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
+        d = section_mapping(d, section)
+        reject_unknown(d, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
                      "checkpoint_every", "augmentation", "initialisation", "wait_s"), section)
         lr = _per_network(d.get("lr"), "learner.lr", {"depth": 1e-4, "occupancy": 1e-4, "coverage": 1e-4},
                           lambda m, k, s, v: _float(m, k, s, v, 0, open_low=True))
@@ -198,8 +184,8 @@ class BudgetConfig:
     def from_dict(cls, d) -> "BudgetConfig":
         if d is None:
             return cls()
-        d = _mapping(d, "budget")
-        _unknown(d, ("trajectories", "minutes"), "budget")
+        d = section_mapping(d, "budget")
+        reject_unknown(d, ("trajectories", "minutes"), "budget")
         trajectories = None if d.get("trajectories") is None else _int(d, "trajectories", "budget", 1, 1)
         minutes = None if d.get("minutes") is None else _float(d, "minutes", "budget", 1, 0, open_low=True)
         return cls(trajectories, minutes)

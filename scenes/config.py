@@ -11,19 +11,11 @@ import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from conf_errors import ConfigError
+from conf_errors import ConfigError, reject_unknown, section_mapping
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 FAMILIES = ("castle", "temple", "village")
 UP_AXES = ("auto", "x", "y", "z")
-
-
-def _mapping(value, key: str) -> dict:
-    if value is None:
-        return {}
-    if hasattr(value, "items"):
-        return {str(k): v for k, v in value.items()}
-    raise ConfigError(key, f"expected a mapping, got {type(value).__name__}")
 
 
 def _int(value, key: str, minimum: int | None = None) -> int:
@@ -51,13 +43,6 @@ def _bool(value, key: str) -> bool:
     return value
 
 
-def _unknown(given: dict, allowed, key: str) -> None:
-    extra = sorted(set(given) - set(allowed))
-    if extra:
-        raise ConfigError(f"{key}.{extra[0]}" if key else extra[0],
-                          f"unknown key (known: {', '.join(sorted(allowed))})")
-
-
 @dataclass(frozen=True)
 class CameraConfig:
     """Image size and field of view (on the short side) of every render,
@@ -70,8 +55,8 @@ class CameraConfig:
 
     @classmethod
     def from_dict(cls, d, key: str = "camera") -> "CameraConfig":
-        d = _mapping(d, key)
-        _unknown(d, [f.name for f in fields(cls)], key)
+        d = section_mapping(d, key)
+        reject_unknown(d, [f.name for f in fields(cls)], key)
         default = cls()
         return cls(
             height=_int(d.get("height", default.height), f"{key}.height", 1),
@@ -135,8 +120,8 @@ class SceneConfig:
                   root: Path = PROJECT_ROOT) -> "SceneConfig":
         """From an entry such as {family: castle, seed: 3} or {path: a.obj, up_axis: z},
         with shared settings in `defaults` (keys of SETTING_KEYS)."""
-        d = _mapping(d, key)
-        _unknown(d, ("name", "family", "seed", "path") + SETTING_KEYS, key)
+        d = section_mapping(d, key)
+        reject_unknown(d, ("name", "family", "seed", "path") + SETTING_KEYS, key)
         merged = dict(defaults or {})
         merged.update({k: v for k, v in d.items() if k in SETTING_KEYS})
         if ("family" in d) == ("path" in d):
@@ -223,11 +208,11 @@ class ScenesConfig:
     def from_dict(cls, scene, camera=None, root: Path = PROJECT_ROOT) -> "ScenesConfig":
         """From the `scene:` section ({procedural: [...], files: [...], up_axis,
         ground, settings: {...}}) and the `camera:` section."""
-        d = _mapping(scene, "scene")
-        _unknown(d, ("procedural", "files", "up_axis", "ground", "settings"), "scene")
+        d = section_mapping(scene, "scene")
+        reject_unknown(d, ("procedural", "files", "up_axis", "ground", "settings"), "scene")
         camera_config = CameraConfig.from_dict(camera)
-        settings = _mapping(d.get("settings"), "scene.settings")
-        _unknown(settings, [k for k in SETTING_KEYS if k not in ("up_axis", "ground")], "scene.settings")
+        settings = section_mapping(d.get("settings"), "scene.settings")
+        reject_unknown(settings, [k for k in SETTING_KEYS if k not in ("up_axis", "ground")], "scene.settings")
         scenes = []
         for i, entry in enumerate(_sequence(d.get("procedural") or [], "scene.procedural")):
             scenes.append(SceneConfig.from_dict(entry, f"scene.procedural[{i}]", settings, root))
