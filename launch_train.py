@@ -104,12 +104,13 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     cpus = ray_section.get("num_cpus")
     if cpus is not None and (isinstance(cpus, bool) or not isinstance(cpus, int) or cpus < 1):
         raise ConfigError("ray.num_cpus", f"must be an integer >= 1 or null, got {cpus!r}")
-    threads = {}
     for who in ("explorer", "learner"):
         value = ray_section.get(f"{who}_threads")
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise ConfigError(f"ray.{who}_threads", f"must be an integer >= 1 or null (automatic), got {value!r}")
-        threads[who] = value or 1
+    threads = thread_counts(cpus or os.cpu_count() or 1, workers if task == "train" else 0,
+                            learner_config.replay.frozen, ray_section.get("explorer_threads"),
+                            ray_section.get("learner_threads"))
     coverage = None
     if train.get("log_coverage", False):
         coverage = EvaluationConfig.from_dict(plain["evaluation"], policy="random", seed=seed).coverage
@@ -129,6 +130,19 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
                       poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
                       resumed=resumed)
+
+
+def thread_counts(cpus: int, workers: int, frozen: bool, explorer: int | None = None,
+                  learner: int | None = None) -> dict[str, int]:
+    """Torch threads per explorer process and for the learner; None: automatic. The cores are
+    shared out so that no thread waits for a core: each explorer gets cpus // (explorers, plus
+    the learner when it trains), and a training learner the cores the explorers leave. More
+    threads than cores costs more than it gives: OpenMP threads spin waiting for one another
+    (measured: 2 explorers x 2 threads on 2 cores fly 10% slower than 2 x 1)."""
+    busy = workers + (0 if frozen else 1)
+    explorer = explorer or max(1, cpus // max(busy, 1))
+    learner = learner or (1 if frozen else max(1, cpus - workers * explorer))
+    return {"explorer": explorer, "learner": learner}
 
 
 def open_memory(plan: SystemPlan, task: str):

@@ -19,7 +19,8 @@ budget:
   trajectories: 1
   minutes: 45
 # Ray: address null starts a local Ray with num_cpus (null: all cores); `ray.address=auto` joins a cluster.
-# explorer_threads / learner_threads: torch threads of each explorer / of the learner (null: automatic).
+# explorer_threads / learner_threads: torch threads of each explorer / of the learner; null: automatic,
+# cores shared out (explorer: num_cpus // (workers + 1 if the learner trains); learner: the rest).
 ray:
   address: null
   num_cpus: null
