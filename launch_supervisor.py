@@ -104,6 +104,9 @@ class Supervisor:
         self._specs = (ray.put(plan.learner), ray.put(plan.explorer))
         learner = remote_learner(self._specs[0])
         ray.get(learner.start.remote())
+        # Process ids from the start, so that a process dying before the first poll still
+        # counts as a restart (restarts are counted as process ids seen, see _poll).
+        self._pids["learner"] = {ray.get(learner.pid.remote())}
         explorers, runs = {}, {}
         per_explorer = plan.budget.trajectories
         remaining = remaining_trajectories(per_explorer, plan.workers, self.finished_before)
@@ -112,8 +115,13 @@ class Supervisor:
         # Every explorer builds its first scene, then all start flying at once (a build beside
         # a flight would only slow that flight down).
         flying = [i for i in explorers if remaining[i] != 0]
-        prepared = [explorers[i].prepare.remote() for i in flying]
-        ray.wait(prepared, num_returns=len(prepared), timeout=600)
+        prepared = {explorers[i].prepare.remote(): i for i in flying}
+        ready, _ = ray.wait(list(prepared), num_returns=len(prepared), timeout=600)
+        for ref in ready:
+            try:
+                self._pids.setdefault(prepared[ref], set()).add(ray.get(ref)["pid"])
+            except RayActorError:
+                pass                   # died already: Ray restarts it, run() below waits for that
         for i in flying:
             runs[i] = explorers[i].run.remote(remaining[i])
         reason = "budget"

@@ -33,8 +33,11 @@ class ExplorerActor:
     def __init__(self, spec: ExplorerSpec, explorer_id: int, learner):
         self.service = ExplorerService(spec, explorer_id, _RayLink(learner))
 
-    def prepare(self) -> str:
-        return self.service.prepare()
+    def prepare(self) -> dict:
+        """The first scene built; {"scene", "pid"} (the pid tells the supervisor of restarts)."""
+        import os
+
+        return {"scene": self.service.prepare(), "pid": os.getpid()}
 
     def run(self, trajectories: int | None) -> list[dict]:
         folder = self.service.spec.profile_dir
