@@ -47,35 +47,40 @@ def bitdelta_decode(encoded: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.ascontiguousarray(np.cumsum(diff, axis=axis, dtype=unsigned)).view(encoded.dtype)
 
 
-@dataclass(frozen=True)
-class BitDeltaCodec(ArrayArrayCodec):
-    """zarr array-to-array codec applying bitdelta_encode along `axis` of every chunk
-    (-1: along image rows; 0: between consecutive rows of an appended point cloud).
-    Shape and dtype are kept."""
+class _PredictorCodec(ArrayArrayCodec):
+    """A lossless zarr array-to-array codec: `predict` / `unpredict` (numpy, one int
+    parameter named PARAMETER) applied to every chunk, shape and dtype kept. Subclasses are
+    frozen dataclasses that declare the parameter's field. (Not `encode` / `decode`: those
+    are zarr's own batch methods.)"""
 
     is_fixed_size = True
-    axis: int = -1
+    NAME = ""
+    PARAMETER = ""
 
-    def __init__(self, axis: int = -1):
-        object.__setattr__(self, "axis", int(axis))
+    def __init__(self, value: int):
+        object.__setattr__(self, self.PARAMETER, int(value))
+
+    @property
+    def _parameter(self) -> int:
+        return getattr(self, self.PARAMETER)
 
     @classmethod
-    def from_dict(cls, data) -> "BitDeltaCodec":
-        _, configuration = parse_named_configuration(data, BITDELTA, require_configuration=False)
+    def from_dict(cls, data):
+        _, configuration = parse_named_configuration(data, cls.NAME, require_configuration=False)
         return cls(**(configuration or {}))
 
     def to_dict(self) -> dict:
-        return {"name": BITDELTA, "configuration": {"axis": self.axis}}
+        return {"name": self.NAME, "configuration": {self.PARAMETER: self._parameter}}
 
     def resolve_metadata(self, chunk_spec: ArraySpec) -> ArraySpec:
         return chunk_spec
 
     def _encode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        encoded = bitdelta_encode(chunk_array.as_numpy_array(), self.axis)
+        encoded = self.predict(chunk_array.as_numpy_array(), self._parameter)
         return chunk_spec.prototype.nd_buffer.from_numpy_array(encoded)
 
     def _decode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        decoded = bitdelta_decode(chunk_array.as_numpy_array(), self.axis)
+        decoded = self.unpredict(chunk_array.as_numpy_array(), self._parameter)
         return chunk_spec.prototype.nd_buffer.from_numpy_array(decoded)
 
     # In a worker thread, not on zarr's event loop: numpy releases the GIL, so the chunks of
@@ -88,6 +93,21 @@ class BitDeltaCodec(ArrayArrayCodec):
 
     def compute_encoded_size(self, input_byte_length: int, _chunk_spec: ArraySpec) -> int:
         return input_byte_length
+
+
+@dataclass(frozen=True)
+class BitDeltaCodec(_PredictorCodec):
+    """bitdelta_encode along `axis` of every chunk (-1: along image rows; 0: between
+    consecutive rows of an appended point cloud)."""
+
+    NAME = BITDELTA
+    PARAMETER = "axis"
+    predict = staticmethod(bitdelta_encode)
+    unpredict = staticmethod(bitdelta_decode)
+    axis: int = -1
+
+    def __init__(self, axis: int = -1):
+        super().__init__(axis)
 
 
 # Readers of a store find the codec by name in its metadata: importing memory_store registers it.
@@ -124,45 +144,18 @@ def greendelta_decode(encoded: np.ndarray, channel_axis: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class GreenDeltaCodec(ArrayArrayCodec):
-    """zarr array-to-array codec applying greendelta_encode to every uint8 chunk whose axis
-    `channel_axis` holds the 3 colour channels. Shape and dtype are kept."""
+class GreenDeltaCodec(_PredictorCodec):
+    """greendelta_encode of every uint8 chunk whose axis `channel_axis` holds the 3 colour
+    channels."""
 
-    is_fixed_size = True
+    NAME = GREENDELTA
+    PARAMETER = "channel_axis"
+    predict = staticmethod(greendelta_encode)
+    unpredict = staticmethod(greendelta_decode)
     channel_axis: int = 1
 
     def __init__(self, channel_axis: int = 1):
-        object.__setattr__(self, "channel_axis", int(channel_axis))
-
-    @classmethod
-    def from_dict(cls, data) -> "GreenDeltaCodec":
-        _, configuration = parse_named_configuration(data, GREENDELTA, require_configuration=False)
-        return cls(**(configuration or {}))
-
-    def to_dict(self) -> dict:
-        return {"name": GREENDELTA, "configuration": {"channel_axis": self.channel_axis}}
-
-    def resolve_metadata(self, chunk_spec: ArraySpec) -> ArraySpec:
-        return chunk_spec
-
-    def _encode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        encoded = greendelta_encode(chunk_array.as_numpy_array(), self.channel_axis)
-        return chunk_spec.prototype.nd_buffer.from_numpy_array(encoded)
-
-    def _decode_sync(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        decoded = greendelta_decode(chunk_array.as_numpy_array(), self.channel_axis)
-        return chunk_spec.prototype.nd_buffer.from_numpy_array(decoded)
-
-    # In a worker thread, not on zarr's event loop: numpy releases the GIL, so the chunks of
-    # one step are predicted in parallel with each other and with blosc.
-    async def _encode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        return await asyncio.to_thread(self._encode_sync, chunk_array, chunk_spec)
-
-    async def _decode_single(self, chunk_array: NDBuffer, chunk_spec: ArraySpec) -> NDBuffer:
-        return await asyncio.to_thread(self._decode_sync, chunk_array, chunk_spec)
-
-    def compute_encoded_size(self, input_byte_length: int, _chunk_spec: ArraySpec) -> int:
-        return input_byte_length
+        super().__init__(channel_axis)
 
 
 register_codec(GREENDELTA, GreenDeltaCodec)
