@@ -40,14 +40,27 @@ def finished_trajectories(run_dir: Path) -> dict[int, int]:
 
             raise ConfigError("resume", f"{path} cannot be read ({error}); it counts the run's finished "
                                         f"trajectories for the budget") from error
-    rows = Path(run_dir) / "metrics" / "trajectories.csv"
     counts: dict[int, int] = {}
-    if rows.is_file():
-        with open(rows, newline="") as handle:
-            for row in csv.DictReader(handle):
-                if (row.get("explorer") or "").isdigit():
-                    counts[int(row["explorer"])] = counts.get(int(row["explorer"]), 0) + 1
+    for row in trajectory_rows(run_dir):
+        counts[row["explorer"]] = counts.get(row["explorer"], 0) + 1
     return counts
+
+
+def trajectory_rows(run_dir: Path) -> list[dict]:
+    """Every finished trajectory of the run, as metrics/trajectories.csv lists them (explorer,
+    trajectory as ints, auc as a float or None); rows without an explorer number are skipped."""
+    path = Path(run_dir) / "metrics" / "trajectories.csv"
+    if not path.is_file():
+        return []
+    rows = []
+    with open(path, newline="") as handle:
+        for row in csv.DictReader(handle):
+            if not (row.get("explorer") or "").isdigit():
+                continue
+            auc = row.get("auc")
+            rows.append({**row, "explorer": int(row["explorer"]), "trajectory": int(row["trajectory"]),
+                         "auc": float(auc) if auc not in (None, "") else None})
+    return rows
 
 
 def write_run_state(run_dir: Path, finished: dict[int, int]) -> None:
@@ -304,22 +317,19 @@ class MemorySize:
         self._counts_at = self._bytes_at = -float("inf")
 
     def get(self, now: float | None = None) -> dict:
-        from memory_store import MemoryStore, layout
+        from memory_store import MemoryStore
 
         now = time.monotonic() if now is None else now
-        if now - self._counts_at >= self.counts_every_s:
-            self._store = self._store or MemoryStore.open(self.url, read_only=True)
-            steps = trajectories = inserted = 0
-            for explorer in self._store.explorer_ids():
-                table = self._store.read_commit_table(explorer)
-                used = table[:-1, layout.TRAJECTORY] >= 0
-                steps += int(table[:-1][used, layout.COMMITTED].sum())
-                trajectories += int(used.sum())
-                inserted += int(table[-1, layout.TOTAL_STEPS])
-            self._value.update(committed_steps=steps, trajectories=trajectories, inserted_steps=inserted)
+        counts_due, bytes_due = now - self._counts_at >= self.counts_every_s, now - self._bytes_at >= self.bytes_every_s
+        if (counts_due or bytes_due) and self._store is None:
+            self._store = MemoryStore.open(self.url, read_only=True)
+        if counts_due:
+            stats = self._store.stats(with_bytes=False).values()
+            self._value.update(committed_steps=sum(s.committed_steps for s in stats),
+                               trajectories=sum(s.trajectories for s in stats),
+                               inserted_steps=sum(s.inserted_steps for s in stats))
             self._counts_at = now
-        if now - self._bytes_at >= self.bytes_every_s:
-            self._store = self._store or MemoryStore.open(self.url, read_only=True)
+        if bytes_due:
             self._value["bytes"] = self._store.stored_bytes()
             self._bytes_at = now
         return dict(self._value)

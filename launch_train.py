@@ -9,12 +9,9 @@ shows progress, writes metrics and a summary, and shuts Ray down (also between t
 
 from __future__ import annotations
 
-import csv
 import json
 import os
-import sys
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -202,7 +199,7 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
         except CheckpointError as error:
             raise ConfigError("resume", f"the run's learner checkpoint cannot be continued: {error}") from error
     if task == "train" and plan.budget.trajectories is not None:
-        from launch_supervisor import finished_trajectories, remaining_trajectories
+        from launch_supervisor import finished_trajectories, remaining_trajectories, trajectory_rows
 
         finished = finished_trajectories(plan.run_dir)
         if not any(remaining_trajectories(plan.budget.trajectories, plan.workers, finished).values()):
@@ -211,7 +208,7 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
                             "finished_trajectories": {str(k): v for k, v in sorted(finished.items())},
                             "learner": _checkpoint_status(state, checkpoint), "explorers": {},
                             "restarts": {"learner": 0, "explorers": {}},
-                            "trajectories": _run_trajectories(plan.run_dir)}, plan, store, inserted_before)
+                            "trajectories": trajectory_rows(plan.run_dir)}, plan, store, inserted_before)
     import signal
 
     import ray
@@ -257,22 +254,8 @@ def _checkpoint_status(state: dict | None, path: Path) -> dict | None:
             "last_loss": dict(state.get("last_loss") or {}), "checkpoint": str(path)}
 
 
-def _run_trajectories(run_dir: Path) -> list[dict]:
-    """Every finished trajectory of the run, as metrics/trajectories.csv lists them."""
-    path = run_dir / "metrics" / "trajectories.csv"
-    if not path.is_file():
-        return []
-    rows = []
-    with open(path, newline="") as handle:
-        for row in csv.DictReader(handle):
-            auc = row.get("auc")
-            rows.append({**row, "explorer": int(row["explorer"]), "trajectory": int(row["trajectory"]),
-                         "auc": float(auc) if auc not in (None, "") else None})
-    return rows
-
-
 def _inserted(store) -> int:
-    return int(sum(s.inserted_steps for s in store.stats().values())) if store.explorer_ids() else 0
+    return int(sum(s.inserted_steps for s in store.stats(with_bytes=False).values()))
 
 
 def _print_summary(summary: dict, plan: SystemPlan) -> None:
@@ -286,7 +269,7 @@ def _print_summary(summary: dict, plan: SystemPlan) -> None:
              f"  last losses: {learner.get('last_loss')}"]
     aucs = [t["auc"] for t in summary["trajectories"] if t.get("auc") is not None]
     if aucs:
-        lines.append(f"  AUC of the last training trajectories (ground truth): "
+        lines.append("  AUC of the last training trajectories (ground truth): "
                      + ", ".join(f"{a:.3f}" for a in aucs[-plan.workers:]))
     memory = summary.get("memory")
     if memory:

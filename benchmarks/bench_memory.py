@@ -54,28 +54,17 @@ from workers.depth_source import DepthSource
 from workers.explorer import build_step_record, supervised_queries
 from workers.margins import carving_margin
 from workers.reconstruction import Reconstruction, unvisited_first
-from workers.step_record import (CODEC_SETS, MemoryCodecs, StepRecord, StoredSurfaceOrder, Trajectory0, _blosc,
-                                 explorer_schema, macarons_store_settings)
+from workers.step_record import (SHIPPED_CODECS, MemoryCodecs, StepRecord, StoredSurfaceOrder, Trajectory0, _blosc,
+                                 blosc_codecs, explorer_schema, macarons_store_settings)
 from memory_store.schema import Codec
 
 ROOT = Path(__file__).resolve().parents[1]
 
 # Alternatives to the shipped codecs, for the trade-off table.
 ALTERNATIVES = {
-    "lz4 (fastest)": MemoryCodecs(
-        images=_blosc("lz4", 1, "noshuffle"), depth=_blosc("lz4", 1, "bitshuffle"),
-        cloud=_blosc("lz4", 1, "shuffle"), bits=_blosc("lz4", 1, "bitshuffle"),
-        records=_blosc("lz4", 1, "shuffle"), default=_blosc("lz4", 1, "shuffle")),
-    "zstd 1, no predictors": MemoryCodecs(
-        images=_blosc("zstd", 1, "noshuffle"), depth=_blosc("zstd", 1, "bitshuffle"),
-        cloud=_blosc("zstd", 1, "shuffle"), bits=_blosc("zstd", 1, "bitshuffle"),
-        records=_blosc("zstd", 1, "shuffle"), default=_blosc("zstd", 1, "shuffle")),
-    "zstd 3 + predictors": MemoryCodecs(
-        images=_blosc("zstd", 3, "noshuffle", predictor="greendelta", transpose=(2, 0, 1)),
-        depth=_blosc("zstd", 3, "shuffle", predictor="bitdelta"),
-        cloud=_blosc("zstd", 3, "shuffle", predictor="bitdelta_rows"),
-        bits=_blosc("zstd", 3, "bitshuffle"), records=_blosc("zstd", 3, "shuffle"),
-        default=_blosc("zstd", 3, "shuffle")),
+    "lz4 (fastest)": blosc_codecs("lz4", 1, predictors=False),
+    "zstd 1, no predictors": blosc_codecs("zstd", 1, predictors=False),
+    "zstd 3 + predictors": blosc_codecs("zstd", 3, predictors=True),
     "compact (zstd 19)": MemoryCodecs(
         images=Codec(compressor="zstd", level=19, predictor="greendelta", transpose=(2, 0, 1)),
         depth=Codec(compressor="zstd", level=19, predictor="bitdelta"),
@@ -252,7 +241,7 @@ def bench_write(args, workdir: Path):
           f"{int(np.median(rows_cov))} (min {min(rows_cov)}, max {max(rows_cov)}) of {config.proxies}; "
           f"queries per step median {int(np.median(queries))}")
     settings = macarons_store_settings(config, H, W, slots_per_explorer=10, preset="paper")
-    codec_sets = {"shipped": CODEC_SETS["shipped"], **ALTERNATIVES}
+    codec_sets = {"shipped": SHIPPED_CODECS, **ALTERNATIVES}
     if not args.with_compact:
         codec_sets.pop("compact (zstd 19)")
     schemas = {name: explorer_schema(config, models, H, W, codecs) for name, codecs in codec_sets.items()}

@@ -17,7 +17,7 @@ from learner.checkpoint import LATEST, load_checkpoint, save_checkpoint
 from learner.config import NETWORKS, LearnerConfig
 from learner.initialisation import cube_histories, cube_scene
 from learner.rate_limiter import SamplesPerInsert
-from learner.replay import LOSSES, ReplaySettings, newest_occupancy_targets, sampling_kinds, with_arrays
+from learner.replay import LOSSES, ReplaySettings, newest_occupancy_targets, with_arrays
 from learner.schedule import make_optimiser
 from models.camera_history import encode_history
 from models.candidate_gains import candidate_gains

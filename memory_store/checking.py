@@ -10,7 +10,6 @@ monotonically within capacity.
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,8 +43,8 @@ def check(url: StoreURL) -> CheckReport:
         store = MemoryStore.open(url, read_only=True)
     except MemoryStoreError as err:
         return CheckReport(str(url), (str(err),), ())
-    settings, schema = store.settings, store.schema
-    K, S, n = settings.slots_per_explorer, settings.steps_per_trajectory, settings.frames_per_step
+    settings = store.settings
+    K, S = settings.slots_per_explorer, settings.steps_per_trajectory
     for explorer in store.explorer_ids():
         where = layout.explorer_name(explorer)
         try:

@@ -49,6 +49,11 @@ TOTAL_TRAJECTORIES = 1  # trajectories begun
 STEP_EXPLORER, STEP_TRAJECTORY, STEP_INDEX, STEP_WEIGHTS = 0, 1, 2, 3
 STEP_FIXED_COLUMNS = 4
 
+
+def append_end_column(schema, spec) -> int:
+    """The step-table column holding, per step, the end offset of spec's append group."""
+    return STEP_FIXED_COLUMNS + schema.append_groups.index(spec.append_group)
+
 DEFAULT_APPEND_CHUNK_ROWS = 4096
 
 

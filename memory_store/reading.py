@@ -42,7 +42,7 @@ def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> Ste
     frames = layout.frame_rows(settings, step * n + 1, (step + 1) * n + 1)
 
     def rows_of(spec) -> slice:
-        column = layout.STEP_FIXED_COLUMNS + schema.append_groups.index(spec.append_group)
+        column = layout.append_end_column(schema, spec)
         return slice(int(steps[step - 1, column]) if step else 0, int(steps[step, column]))
 
     values: dict[str, dict[str, np.ndarray]] = {"frame": {}, "step": {}, "append": {}}

@@ -279,7 +279,7 @@ class MemorySampler:
                         else:
                             plan.append((i, target, array, Ellipsis, key))
                     else:
-                        column = layout.STEP_FIXED_COLUMNS + schema.append_groups.index(spec.append_group)
+                        column = layout.append_end_column(schema, spec)
                         begin = int(before[column]) if spec.own_rows and before is not None else 0
                         plan.append((i, target, array, slice(begin, int(row[column])), None))
             for (i, target, _, _, key), value in zip(plan, _gather([(a, sel) for _, _, a, sel, _ in plan])):

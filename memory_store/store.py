@@ -162,8 +162,10 @@ class MemoryStore:
             raise DamagedStoreError(f"memory store at {_describe(self.url)}: {path} has shape {table.shape}")
         return table
 
-    def stats(self) -> dict[int, "ExplorerStats"]:
-        """Trajectories, committed steps and stored bytes per explorer."""
+    def stats(self, with_bytes: bool = True) -> dict[int, "ExplorerStats"]:
+        """Trajectories, committed steps and stored bytes per explorer. with_bytes=False leaves
+        stored_bytes None: counts alone read one commit table per explorer, bytes walk the
+        store's objects."""
         out = {}
         for explorer in self.explorer_ids():
             table = self.read_commit_table(explorer)
@@ -176,7 +178,7 @@ class MemoryStore:
                 committed_steps=int(table[used, layout.COMMITTED].sum()),
                 newest_trajectory=int(table[:, layout.TRAJECTORY].max()),
                 inserted_steps=int(totals[layout.TOTAL_STEPS]),
-                stored_bytes=self.stored_bytes(layout.explorer_name(explorer)),
+                stored_bytes=self.stored_bytes(layout.explorer_name(explorer)) if with_bytes else None,
             )
         return out
 
@@ -204,7 +206,7 @@ class ExplorerStats:
     committed_steps: int
     newest_trajectory: int
     inserted_steps: int
-    stored_bytes: int
+    stored_bytes: int | None
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)

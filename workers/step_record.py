@@ -172,16 +172,22 @@ def _blosc(cname: str, level: int, shuffle: str, **kwargs) -> Codec:
     return Codec(compressor=f"blosc-{cname}", level=level, shuffle=shuffle, **kwargs)
 
 
-# What the explorer ships with, and the alternatives benchmarks/bench_memory.py compares it with.
-CODEC_SETS = {
-    "shipped": MemoryCodecs(
-        images=_blosc("zstd", 1, "noshuffle", predictor="greendelta", transpose=(2, 0, 1)),
-        depth=_blosc("zstd", 1, "shuffle", predictor="bitdelta"),
-        cloud=_blosc("zstd", 1, "shuffle", predictor="bitdelta_rows"),
-        bits=_blosc("zstd", 1, "bitshuffle"), records=_blosc("zstd", 1, "shuffle"),
-        default=_blosc("zstd", 1, "shuffle")),
-}
-SHIPPED_CODECS = CODEC_SETS["shipped"]
+def blosc_codecs(cname: str, level: int, predictors: bool) -> MemoryCodecs:
+    """One blosc compressor and level for every array; predictors: green/row deltas on RGB and
+    bit deltas on depth and the cloud (fewer bytes, some speed), else plain shuffles."""
+    if predictors:
+        images = _blosc(cname, level, "noshuffle", predictor="greendelta", transpose=(2, 0, 1))
+        depth = _blosc(cname, level, "shuffle", predictor="bitdelta")
+        cloud = _blosc(cname, level, "shuffle", predictor="bitdelta_rows")
+    else:
+        images, depth, cloud = (_blosc(cname, level, "noshuffle"), _blosc(cname, level, "bitshuffle"),
+                                _blosc(cname, level, "shuffle"))
+    return MemoryCodecs(images=images, depth=depth, cloud=cloud, bits=_blosc(cname, level, "bitshuffle"),
+                        records=_blosc(cname, level, "shuffle"), default=_blosc(cname, level, "shuffle"))
+
+
+# What the explorer ships with (benchmarks/bench_memory.py compares it with alternatives).
+SHIPPED_CODECS = blosc_codecs("zstd", 1, predictors=True)
 COVERAGE_CHUNK_ROWS = 1 << 14
 SURFACE_CHUNK_ROWS = 1 << 14
 

@@ -17,6 +17,13 @@ def tiny_config(*overrides):
 
 
 @pytest.fixture(scope="session")
+def compose_tiny():
+    """tiny_config for test modules (importing `conftest` by name picks whichever conftest
+    module pytest loaded first)."""
+    return tiny_config
+
+
+@pytest.fixture(scope="session")
 def tiny_memory(tmp_path_factory):
     from memory_store import MemoryStore, MemoryWriter
     from models.config import ModelsConfig

@@ -16,11 +16,9 @@ from workers.networks import Networks
 from workers.reconstruction import Reconstruction
 from workers.step_record import explorer_schema, macarons_store_settings
 
-from conftest import tiny_config
-
 
 @pytest.fixture(scope="module")
-def flown(tmp_path_factory):
+def flown(tmp_path_factory, compose_tiny):
     """A tiny explorer whose occupancy is pushed below the threshold in half the box (so both
     the frustum and the occupancy condition leave proxies out), with every proxy's occupancy
     and packed history captured at each decision."""
@@ -28,7 +26,7 @@ def flown(tmp_path_factory):
     from scenes.scene import build_scene, scene_mesh_for
     from workers.config import ExplorerConfig
 
-    plain = tiny_config("explorer.steps=3")
+    plain = compose_tiny("explorer.steps=3")
     scenes = ScenesConfig.from_cfg(plain)
     first = scenes.scenes[0]
     scene = build_scene(scene_mesh_for(first), first, scenes.camera, first.name)
