@@ -85,7 +85,9 @@ class BatchIds:
 
 @dataclass(frozen=True)
 class Batch:
-    """One sampled batch of B items of a kind.
+    """One sampled batch of B items of a kind: the newest committed item of each explorer
+    (ids.newest, in explorer order) first, then the uniform draws, so B = explorers + the
+    batch size asked for (fewer newest while an explorer has no item of the kind yet).
 
     arrays: name -> (B, ...) stacked arrays (see SamplingKind for each shape).
     ragged: name -> RaggedArray, for append arrays in mode "step".
@@ -138,6 +140,46 @@ def frame_step(frame: int, frames_per_step: int) -> int:
     return (frame - 1) // frames_per_step
 
 
+def newest_items(
+    kind: SamplingKind,
+    views: list[SlotView],
+    frames_per_step: int,
+    skip: frozenset[int] = frozenset(),
+) -> list[tuple[SlotView, int, bool]]:
+    """(slot, step-or-frame, True) for the newest committed item of each explorer (but those
+    in `skip`), in explorer order: the last item of its newest trajectory that offers one."""
+    newest: dict[int, SlotView] = {}
+    for view in views:
+        if view.explorer_id in skip or item_count(kind, view.committed, frames_per_step) == 0:
+            continue
+        if view.explorer_id not in newest or view.trajectory > newest[view.explorer_id].trajectory:
+            newest[view.explorer_id] = view
+    return [(view, item_index(kind, item_count(kind, view.committed, frames_per_step) - 1), True)
+            for _, view in sorted(newest.items())]
+
+
+def uniform_items(
+    rng: np.random.Generator,
+    kind: SamplingKind,
+    views: list[SlotView],
+    draws: int,
+    frames_per_step: int,
+) -> list[tuple[SlotView, int, bool]]:
+    """(slot, step-or-frame, False) for `draws` uniform draws with replacement over every
+    committed item of every slot; [] when there is none."""
+    counts = np.array([item_count(kind, v.committed, frames_per_step) for v in views], dtype=np.int64)
+    total = int(counts.sum())
+    if total == 0 or draws <= 0:
+        return []
+    bounds = np.cumsum(counts)
+    items = []
+    for u in rng.integers(0, total, size=draws):
+        which = int(np.searchsorted(bounds, u, side="right"))
+        ordinal = int(u - (bounds[which] - counts[which]))
+        items.append((views[which], item_index(kind, ordinal), False))
+    return items
+
+
 def draw_items(
     rng: np.random.Generator,
     kind: SamplingKind,
@@ -145,33 +187,11 @@ def draw_items(
     batch_size: int,
     frames_per_step: int,
     with_newest: bool = True,
-    have_newest: frozenset[int] = frozenset(),
 ) -> list[tuple[SlotView, int, bool]]:
-    """(slot, step-or-frame, is_newest) for a batch: the newest item of each explorer (but
-    those in have_newest), then uniform draws (with replacement) over every committed item
-    of every slot."""
-    counts = np.array([item_count(kind, v.committed, frames_per_step) for v in views], dtype=np.int64)
-    total = int(counts.sum())
-    if total == 0 or batch_size <= 0:
+    """The items of one batch: the newest item of each explorer (with_newest), then
+    `batch_size` uniform draws over every committed item; the newest never take the place
+    of a uniform draw (the paper adds the newly acquired data to the random samples)."""
+    if not any(item_count(kind, v.committed, frames_per_step) for v in views):
         return []
-    items: list[tuple[SlotView, int, bool]] = []
-    if with_newest:
-        newest: dict[int, SlotView] = {}
-        for view, count in zip(views, counts):
-            if view.explorer_id in have_newest:
-                continue
-            if count and (view.explorer_id not in newest or view.trajectory > newest[view.explorer_id].trajectory):
-                newest[view.explorer_id] = view
-        chosen = sorted(newest)
-        if len(chosen) > batch_size:
-            chosen = sorted(rng.choice(chosen, size=batch_size, replace=False).tolist())
-        for explorer in chosen:
-            view = newest[explorer]
-            items.append((view, item_index(kind, item_count(kind, view.committed, frames_per_step) - 1), True))
-    uniform = rng.integers(0, total, size=batch_size - len(items))
-    bounds = np.cumsum(counts)
-    for u in uniform:
-        which = int(np.searchsorted(bounds, u, side="right"))
-        ordinal = int(u - (bounds[which] - counts[which]))
-        items.append((views[which], item_index(kind, ordinal), False))
-    return items
+    newest = newest_items(kind, views, frames_per_step) if with_newest else []
+    return newest + uniform_items(rng, kind, views, batch_size, frames_per_step)

@@ -16,7 +16,8 @@ from zarr.core.sync import sync
 
 from memory_store import layout
 from memory_store.batch import (
-    Batch, BatchIds, RaggedArray, SamplingKind, SlotView, draw_items, frame_step, item_count, item_index,
+    Batch, BatchIds, RaggedArray, SamplingKind, SlotView, frame_step, item_count, item_index, newest_items,
+    uniform_items,
 )
 from memory_store.errors import MemoryStoreError, SampleTimeout
 from memory_store.store import MemoryStore
@@ -27,12 +28,14 @@ class MemorySampler:
 
     kinds: name -> SamplingKind (the schema user's; e.g. depth windows, occupancy steps).
     seed: seeds one generator per (kind, batch size), so draws repeat for the same memory.
-    prefetch_depth: batches built ahead by a background thread per (kind, batch size);
+    prefetch_depth: uniform draws built ahead by a background thread per (kind, batch size);
       0 builds each batch in the caller.
     batch_timeout_s: bound on the time sample() may take; SampleTimeout past it.
     cache_slots: slot-constant data (slot arrays, step tables) kept for this many slots.
-    with_newest: add the newest committed item of each explorer to every batch (the
-      paper adds newly acquired data to every replay batch).
+    with_newest: add the newest committed item of each explorer to every batch, on top of
+      the uniform draws (the paper adds the newly acquired data to the random samples).
+      They are read when sample() is called, never prefetched, so a batch holds what was
+      committed last even when its uniform draws were read ahead.
 
     A read is accepted only if the slot's generation is the same before and after it
     (the writer bumps it before reusing a slot), so no item mixes two trajectories.
@@ -64,6 +67,9 @@ class MemorySampler:
         self._cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._cache_slots = max(1, int(cache_slots))
         self._rngs: dict[tuple[str, int], np.random.Generator] = {}
+        # (kind, explorer) -> ((slot, generation, index), data) of the newest item last read:
+        # several updates in a row between two commits read it once.
+        self._newest_read: dict[tuple[str, int], tuple[tuple[int, int, int], dict]] = {}
         self._prefetchers: dict[tuple[str, int], _Prefetcher] = {}
         self._explorers: list[int] = []
         self._explorers_listed_at = -1e9
@@ -79,18 +85,21 @@ class MemorySampler:
 
     # ---- public ---------------------------------------------------------------------------
     def sample(self, kind: str, batch_size: int) -> Batch:
-        """A batch of `batch_size` items of `kind`, within batch_timeout_s or SampleTimeout."""
+        """A batch of `kind`: the newest committed item of each explorer (with_newest) plus
+        `batch_size` uniform draws with replacement over every committed item, within
+        batch_timeout_s or SampleTimeout."""
         if kind not in self.kinds:
             raise KeyError(f"unknown sampling kind {kind!r}; known: {sorted(self.kinds)}")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        deadline = time.monotonic() + self.batch_timeout_s
         if self.prefetch_depth == 0:
-            return self.build(kind, batch_size, time.monotonic() + self.batch_timeout_s)
+            return self.build(kind, batch_size, deadline)
         key = (kind, batch_size)
         if key not in self._prefetchers:
             self._prefetchers[key] = _Prefetcher(self, kind, batch_size, self.prefetch_depth)
         try:
-            got = self._prefetchers[key].queue.get(timeout=self.batch_timeout_s)
+            got = self._prefetchers[key].queue.get(timeout=max(deadline - time.monotonic(), 0.0))
         except queue.Empty:
             raise SampleTimeout(
                 f"no batch of kind {kind!r} within {self.batch_timeout_s:.1f} s "
@@ -98,7 +107,7 @@ class MemorySampler:
             ) from None
         if isinstance(got, BaseException):
             raise got
-        return got
+        return self._assemble(kind, self.kinds[kind], self._newest(kind, deadline) + got)
 
     def close(self) -> None:
         """Stop the prefetch threads."""
@@ -151,37 +160,79 @@ class MemorySampler:
         raise KeyError(f"explorer {explorer_id} trajectory {trajectory} item {index} of kind {kind_name!r} is not in the memory")
 
     def build(self, kind_name: str, batch_size: int, deadline: float) -> Batch:
-        """Draw and read one batch now (what the prefetch threads call)."""
+        """Draw and read one batch now, in the caller: `batch_size` uniform draws, then the
+        newest item of each explorer (with_newest), newest first in the batch."""
+        uniform = self._uniform(kind_name, batch_size, deadline)
+        return self._assemble(kind_name, self.kinds[kind_name], self._newest(kind_name, deadline) + uniform)
+
+    def _uniform(self, kind_name: str, draws: int, deadline: float) -> list[tuple[SlotView, int, bool, dict]]:
+        """`draws` uniform items, read and checked; what the prefetch threads build ahead.
+        An item whose slot was reused while it was read is dropped and drawn again."""
         kind = self.kinds[kind_name]
-        key = (kind_name, batch_size)
+        key = (kind_name, draws)
         with self._lock:
             if key not in self._rngs:
-                self._rngs[key] = np.random.default_rng([self.seed, zlib.crc32(kind_name.encode()), batch_size])
+                self._rngs[key] = np.random.default_rng([self.seed, zlib.crc32(kind_name.encode()), draws])
         rng = self._rngs[key]
         accepted: list[tuple[SlotView, int, bool, dict]] = []
         while True:
             views = self.committed_views()
-            missing = batch_size - len(accepted)
-            # A retry after a discarded read tops the batch up without a second newest item.
-            have_newest = frozenset(v.explorer_id for v, _, newest, _ in accepted if newest)
-            items = draw_items(rng, kind, views, missing, self._n, self.with_newest, have_newest)
+            items = uniform_items(rng, kind, views, draws - len(accepted), self._n)
             if items:
-                read = [(v, i, nw, d) for (v, i, nw), d in zip(items, self._read_items(kind, items))]
-                fresh = {e: self._read_commit_table(e) for e in {v.explorer_id for v, *_ in read}}
-                for view, index, newest, data in read:
-                    if fresh[view.explorer_id][view.slot, layout.GENERATION] == view.generation:
-                        accepted.append((view, index, newest, data))
-                    else:
-                        self.discarded_reads += 1
-                if len(accepted) >= batch_size:
-                    return self._assemble(kind_name, kind, accepted[:batch_size])
+                accepted += self._read_checked(kind, items)
+                if len(accepted) == draws:
+                    return accepted
             if time.monotonic() > deadline:
                 raise SampleTimeout(
-                    f"kind {kind_name!r}: {len(accepted)} of {batch_size} items within the time bound "
-                    f"({sum(1 for _ in views)} slots with committed steps)"
+                    f"kind {kind_name!r}: {len(accepted)} of {draws} items within the time bound "
+                    f"({len(views)} slots with committed steps)"
                 )
             if not items:
                 time.sleep(self.poll_interval_s)
+
+    def _newest(self, kind_name: str, deadline: float) -> list[tuple[SlotView, int, bool, dict]]:
+        """The newest committed item of each explorer that has one, as the commit tables say
+        now ([] without with_newest). A read the writer invalidated (a ring of one slot) is
+        retried for that explorer alone, so none comes twice."""
+        if not self.with_newest:
+            return []
+        kind = self.kinds[kind_name]
+        accepted: dict[int, tuple[SlotView, int, bool, dict]] = {}
+        while True:
+            items = newest_items(kind, self.committed_views(), self._n, skip=frozenset(accepted))
+            to_read = []
+            for view, index, newest in items:
+                with self._lock:
+                    known = self._newest_read.get((kind_name, view.explorer_id))
+                if known is not None and known[0] == (view.slot, view.generation, index):
+                    accepted[view.explorer_id] = (view, index, newest, known[1])
+                else:
+                    to_read.append((view, index, newest))
+            read = self._read_checked(kind, to_read)
+            for view, index, newest, data in read:
+                with self._lock:
+                    self._newest_read[(kind_name, view.explorer_id)] = ((view.slot, view.generation, index), data)
+                accepted[view.explorer_id] = (view, index, newest, data)
+            if len(read) == len(to_read):
+                return [accepted[e] for e in sorted(accepted)]
+            if time.monotonic() > deadline:
+                raise SampleTimeout(f"kind {kind_name!r}: the newest items were overwritten while read "
+                                    f"until the time bound")
+
+    def _read_checked(self, kind: SamplingKind, items: list[tuple[SlotView, int, bool]]) -> list[tuple]:
+        """(view, index, newest, data) of the items whose slot still has the generation it was
+        drawn with once read (seqlock); the others are counted in discarded_reads."""
+        if not items:
+            return []
+        read = [(v, i, nw, d) for (v, i, nw), d in zip(items, self._read_items(kind, items))]
+        fresh = {e: self._read_commit_table(e) for e in {v.explorer_id for v, *_ in read}}
+        accepted = []
+        for view, index, newest, data in read:
+            if fresh[view.explorer_id][view.slot, layout.GENERATION] == view.generation:
+                accepted.append((view, index, newest, data))
+            else:
+                self.discarded_reads += 1
+        return accepted
 
     # ---- reading --------------------------------------------------------------------------
     def _validate_kinds(self) -> None:
@@ -349,7 +400,8 @@ def _gather(reads: list[tuple[zarr.Array, object]]) -> list[np.ndarray]:
 
 
 class _Prefetcher:
-    """A daemon thread keeping up to `depth` ready batches of one (kind, batch size)."""
+    """A daemon thread keeping up to `depth` ready lists of uniform draws (read items) of one
+    (kind, batch size); each list is handed out once, in the order drawn."""
 
     def __init__(self, sampler: MemorySampler, kind: str, batch_size: int, depth: int):
         self.queue: queue.Queue = queue.Queue(maxsize=depth)
@@ -361,7 +413,8 @@ class _Prefetcher:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                got = self._sampler.build(self._kind, self._batch_size, time.monotonic() + self._sampler.batch_timeout_s)
+                got = self._sampler._uniform(self._kind, self._batch_size,
+                                             time.monotonic() + self._sampler.batch_timeout_s)
             except SampleTimeout:
                 continue  # nothing committed yet: keep waiting; the caller's own timeout reports it
             except BaseException as err:  # handed to the caller, who raises it

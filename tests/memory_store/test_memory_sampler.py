@@ -1,4 +1,5 @@
-"""Sampler statistics: uniform over committed items, newest always in, seeded, bounded, prefetched."""
+"""Sampler statistics: uniform over committed items, newest always added on top, seeded,
+bounded, prefetched."""
 
 import time
 
@@ -7,7 +8,7 @@ import pytest
 from scipy import stats
 
 from memory_store import MemorySampler, MemoryStore, MemoryWriter, SampleTimeout, SamplingKind
-from memory_store.batch import SlotView, draw_items
+from memory_store.batch import SlotView, draw_items, newest_items
 from tests.memory_store import memory_tiny as tiny
 
 KINDS = {
@@ -61,7 +62,7 @@ def test_uniform_over_committed_items_and_newest_always_in(store, kind):
             if not nw:
                 counts[key] += 1
     observed = np.array(list(counts.values()))
-    assert observed.sum() == 150 * 6
+    assert observed.sum() == 150 * 8
     assert stats.chisquare(observed).pvalue > 1e-3
     # The test has power: a sampler uniform over slots (then over a slot's items) is rejected.
     per_slot = np.array([1.0 / len(COMMITTED) / sum(1 for u in universe if u[:2] == key[:2]) for key in counts])
@@ -79,6 +80,24 @@ def test_draw_items_is_uniform_against_brute_force_counts():
     assert draw_items(rng, KINDS["step"], [SlotView(0, 0, 1, 0, 0, 0)], 4, n) == []
 
 
+@pytest.mark.parametrize("batch_size", [1, 2, 5])
+def test_draw_items_adds_the_newest_to_batch_size_uniform_draws(batch_size):
+    """Two explorers, batch 1 or 2 (the presets'): the newest never take a uniform draw's place."""
+    views = [SlotView(0, 0, 1, 0, 5, 0), SlotView(0, 1, 1, 1, 2, 0), SlotView(1, 0, 1, 4, 3, 0)]
+    rng = np.random.default_rng(3)
+    for kind, newest_index in (("step", {0: 1, 1: 2}), ("window", {0: 2 * n - 1, 1: 3 * n - 1})):
+        items = draw_items(rng, KINDS[kind], views, batch_size, n)
+        assert len(items) == 2 + batch_size
+        assert [(v.explorer_id, v.trajectory, i, nw) for v, i, nw in items[:2]] == [
+            (0, 1, newest_index[0], True), (1, 4, newest_index[1], True)]
+        assert not any(nw for *_, nw in items[2:])
+        assert len(draw_items(rng, KINDS[kind], views, batch_size, n, with_newest=False)) == batch_size
+    # An explorer whose newest trajectory offers no window yet gives its previous one's last.
+    short = [SlotView(0, 0, 1, 0, 5, 0), SlotView(0, 1, 1, 1, 1, 0)]
+    assert [(v.trajectory, i) for v, i, _ in newest_items(KINDS["window"], short, n)] == [(0, 5 * n - 1)]
+    assert [(v.trajectory, i) for v, i, _ in newest_items(KINDS["step"], short, n)] == [(1, 0)]
+
+
 def test_seeded(store):
     def ids(seed):
         sampler = MemorySampler(store, KINDS, seed=seed, prefetch_depth=0)
@@ -92,8 +111,9 @@ def test_prefetch_gives_the_same_kind_of_batches(store):
     with MemorySampler(store, KINDS, seed=4, prefetch_depth=2) as sampler:
         for _ in range(5):
             batch = sampler.sample("window", 4)
-            assert batch.arrays["pose"].shape == (4, 4, 4, 4)
-            for i in range(4):
+            assert batch.arrays["pose"].shape == (2 + 4, 4, 4, 4)
+            assert batch.ids.newest.tolist() == [True, True, False, False, False, False]
+            for i in range(batch.size):
                 e, t, f = int(batch.ids.explorer_id[i]), int(batch.ids.trajectory[i]), int(batch.ids.frame[i])
                 want = np.stack([tiny.frame_arrays(e, t, g)["pose"] for g in range(f - 2, f + 2)])
                 assert np.array_equal(batch.arrays["pose"][i], want)
@@ -117,3 +137,83 @@ def test_kinds_are_validated_against_the_schema(store):
         MemorySampler(store, {"x": SamplingKind("window", ("occ_index",))})
     with pytest.raises(KeyError, match="unknown sampling kind"):
         MemorySampler(store, KINDS, prefetch_depth=0).sample("depth", 2)
+
+
+@pytest.mark.parametrize("prefetch", [0, 2])
+def test_each_batch_carries_the_step_committed_just_before_it(tmp_path, prefetch):
+    """The newly acquired data: a batch sampled after a commit holds that step as its
+    explorer's newest, even when its uniform draws were read ahead; so every inserted step
+    is in some batch. A step is inserted by each explorer in turn."""
+    store = MemoryStore.create(tmp_path / "memory.zarr", tiny.SCHEMA, tiny.SETTINGS)
+    writers = [MemoryWriter(store, 0), MemoryWriter(store, 1)]
+    trajectories = [tiny.begin(w) for w in writers]
+    inserted, replayed = set(), set()
+    with MemorySampler(store, KINDS, seed=2, prefetch_depth=prefetch) as sampler:
+        for step in range(S):
+            for explorer, (writer, trajectory) in enumerate(zip(writers, trajectories)):
+                writer.write_step(tiny.step_record(explorer, trajectory, step))
+                inserted.add((explorer, trajectory, step))
+                batch = sampler.sample("step", 1)
+                newest = {(int(e), int(t)): int(s) for e, t, s in
+                          zip(batch.ids.explorer_id[batch.ids.newest], batch.ids.trajectory[batch.ids.newest],
+                              batch.ids.step[batch.ids.newest])}
+                assert newest[(explorer, trajectory)] == step
+                assert batch.size == len(newest) + 1
+                for i in range(batch.size):
+                    assert np.array_equal(batch.arrays["occ_index"][i], tiny.step_record(
+                        int(batch.ids.explorer_id[i]), int(batch.ids.trajectory[i]), int(batch.ids.step[i])
+                    ).row["occ_index"])
+                replayed |= set(zip(batch.ids.explorer_id.tolist(), batch.ids.trajectory.tolist(),
+                                    batch.ids.step.tolist()))
+    assert replayed == inserted
+
+
+def test_prefetch_hands_each_draw_once_in_order(store):
+    """A prefetching sampler gives the batches a sampler without prefetch builds, one after
+    the other with the same seed: none twice, none skipped, and successive uniform draws differ."""
+    plain = MemorySampler(store, KINDS, seed=9, prefetch_depth=0)
+    expected = [plain.sample("step", 3) for _ in range(6)]
+    with MemorySampler(store, KINDS, seed=9, prefetch_depth=2) as prefetching:
+        got = [prefetching.sample("step", 3) for _ in range(6)]
+    keys = [list(zip(b.ids.explorer_id.tolist(), b.ids.trajectory.tolist(), b.ids.step.tolist(),
+                     b.ids.newest.tolist())) for b in got]
+    assert keys == [list(zip(b.ids.explorer_id.tolist(), b.ids.trajectory.tolist(), b.ids.step.tolist(),
+                             b.ids.newest.tolist())) for b in expected]
+    uniform = [tuple(k for k in batch if not k[3]) for batch in keys]
+    assert len(set(uniform)) == len(uniform)
+
+
+class _ReuseWhileReadingNewest(MemorySampler):
+    """Lets the writer of a one-slot ring begin its next trajectory (and commit its step 0)
+    right after the sampler read the newest item from that slot."""
+
+    def __init__(self, *args, writer, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.writer, self.raced, self.trajectory = writer, False, None
+
+    def _read_items(self, kind, items):
+        data = super()._read_items(kind, items)
+        if not self.raced and any(newest for *_, newest in items):
+            self.raced = True
+            self.trajectory = tiny.begin(self.writer)
+            self.writer.write_step(tiny.step_record(0, self.trajectory, 0))
+        return data
+
+
+def test_a_newest_item_overwritten_while_read_is_read_again_once(tmp_path):
+    from dataclasses import replace
+
+    store = MemoryStore.create(tmp_path / "memory.zarr", tiny.SCHEMA, replace(tiny.SETTINGS, slots_per_explorer=1))
+    writer = MemoryWriter(store, 0)
+    tiny.write_trajectory(writer)
+    sampler = _ReuseWhileReadingNewest(store, KINDS, prefetch_depth=0, seed=1, writer=writer)
+    batch = sampler.sample("step", 3)
+    assert sampler.raced and sampler.discarded_reads == 1
+    assert batch.size == 1 + 3
+    assert batch.ids.newest.tolist() == [True, False, False, False]
+    assert (int(batch.ids.trajectory[0]), int(batch.ids.step[0])) == (sampler.trajectory, 0)
+    assert np.array_equal(batch.arrays["occ_index"][0], tiny.step_record(0, sampler.trajectory, 0).row["occ_index"])
+    for i in range(1, 4):        # uniform draws read before the slot was reused: the old trajectory, intact
+        assert int(batch.ids.trajectory[i]) == 0 and int(batch.ids.generation[i]) == 1
+        assert np.array_equal(batch.arrays["occ_index"][i],
+                              tiny.step_record(0, 0, int(batch.ids.step[i])).row["occ_index"])
