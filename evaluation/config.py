@@ -100,6 +100,23 @@ class VolumetricConfig:
 
 
 @dataclass(frozen=True)
+class DiagnosticsConfig:
+    """Learning diagnostics of the learned planners from ground truth (logged, never trained
+    on; evaluation/learning_diagnostics.py).
+
+    every: the occupancy (AUROC, accuracy of the proxies against Scene.inside) and coverage
+      gain (Spearman of predicted against true gains over a decision's candidates)
+      diagnostics run at the decisions of steps 0, every, 2 every, ... and the last step;
+      depth is measured on every frame. The true gains render every candidate, so this is
+      the cost knob.
+    coverage: how the true gains are measured (the evaluation's coverage protocol).
+    """
+
+    every: int
+    coverage: CoverageConfig
+
+
+@dataclass(frozen=True)
 class EvaluationConfig:
     """One evaluation run.
 
@@ -112,6 +129,8 @@ class EvaluationConfig:
     progress: draw a progress bar.
     write_trajectories: one JSON file per (scene, policy, start).
     weights: checkpoint of the learned planners, or None (freshly initialised, seeded).
+    diagnostics_every: cadence of the learning diagnostics of the learned planners (and of
+      training trajectories), see DiagnosticsConfig; 0: none.
     planner: workers.planner.PlannerSettings when a learned policy is asked for, else None.
     """
 
@@ -125,6 +144,7 @@ class EvaluationConfig:
     progress: bool = True
     write_trajectories: bool = True
     weights: str | None = None
+    diagnostics_every: int = 10
     planner: Any = None
 
     @staticmethod
@@ -135,7 +155,8 @@ class EvaluationConfig:
             raise ConfigError(section, f"must be a mapping, got {type(d).__name__}")
         known = {"variant", "n_points", "sensor_range", "depth_tolerance", "cover_distance",
                  "pixel_slack", "voxel_cells", "ray_stride", "steps", "n_starts",
-                 "frames_per_step", "progress", "write_trajectories", "weights"}
+                 "frames_per_step", "progress", "write_trajectories", "weights",
+                 "diagnostics_every"}
         for key in d:
             if key not in known:
                 raise ConfigError(f"{section}.{key}", f"unknown key; known: {sorted(known)}")
@@ -176,6 +197,8 @@ class EvaluationConfig:
             progress=bool(d.get("progress", True)),
             write_trajectories=bool(d.get("write_trajectories", True)),
             weights=weights,
+            diagnostics_every=_number(section, {"diagnostics_every": d.get("diagnostics_every", 10)},
+                                      "diagnostics_every", int, low=0),
         )
 
     @staticmethod
@@ -197,6 +220,13 @@ class EvaluationConfig:
 
             config = replace(config, planner=PlannerSettings.from_cfg(cfg, config.weights, config.seed))
         return config
+
+    @property
+    def diagnostics(self) -> DiagnosticsConfig | None:
+        """The learning diagnostics' settings, None when they are off."""
+        if self.diagnostics_every == 0:
+            return None
+        return DiagnosticsConfig(every=self.diagnostics_every, coverage=self.coverage)
 
     def as_dict(self) -> dict:
         """JSON-ready copy, recorded in every output."""

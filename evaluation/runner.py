@@ -10,8 +10,9 @@ import numpy as np
 
 from conf_errors import ConfigError
 from evaluation.baselines import make_policy
-from evaluation.config import EvaluationConfig
+from evaluation.config import LEARNED_POLICIES, EvaluationConfig
 from evaluation.coverage import CoverageLengths, CoverageTracker
+from evaluation.learning_diagnostics import TrajectoryDiagnostics, decision_candidates
 from evaluation.metrics import auc
 from evaluation.policy import Observation, Policy
 from evaluation.surface_points import SurfacePoints, sample_surface_points
@@ -27,7 +28,10 @@ class Trajectory:
     frame_step: (F,) int, the NBV step whose flight captured the frame (0: start);
     pose_indices: (steps + 1,) int64 pose-grid indices of the pose frames;
     coverage: (steps + 1,) float64 covered fraction after each pose frame;
-    auc: mean of coverage; seconds: wall time of the trajectory.
+    auc: mean of coverage; seconds: wall time of the trajectory;
+    diagnostics: the learned planners' learning diagnostics from ground truth
+      (evaluation.learning_diagnostics.TrajectoryDiagnostics.summary()), None for the
+      other policies or with evaluation.diagnostics_every = 0.
     """
 
     scene_name: str
@@ -42,6 +46,7 @@ class Trajectory:
     coverage: np.ndarray
     auc: float
     seconds: float
+    diagnostics: dict | None = None
 
 
 def trajectory_seed(base_seed: int, scene_number: int, start_number: int) -> int:
@@ -74,6 +79,10 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
     ``scene.fly(pose, choice, frames_per_step)`` whose last frame is the pose
     frame. Coverage counts pose frames only. A pose without valid neighbours
     keeps the camera where it is (the step repeats the pose frame).
+
+    A learned planner's decisions are diagnosed from ground truth after it has chosen
+    (its depth on the frames it was shown, its occupancy, its gains against the true gains
+    measured by this trajectory's tracker); the diagnostics' seconds count in `seconds`.
     """
     began = time.perf_counter()
     lengths = CoverageLengths.from_config(config.coverage, scene.box.diagonal)
@@ -81,6 +90,9 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
                               points.outward)
     policy.reset(scene.box, seed)
     grants_truth = policy.uses_ground_truth
+    diagnostics = None
+    if policy.name in LEARNED_POLICIES and config.diagnostics_every > 0:
+        diagnostics = TrajectoryDiagnostics(scene, tracker, config.diagnostics_every, config.steps)
 
     def shown(frames):
         if not policy.needs_frames:
@@ -111,6 +123,9 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
             if target not in candidates:
                 raise RuntimeError(f"policy {policy.name!r} chose pose {target}, "
                                    f"not one of the candidates {candidates.tolist()}")
+            if diagnostics is not None:
+                _diagnose(diagnostics, policy.reconstruction.last_decision, recent, candidates,
+                          observation, step - 1)
             flight = scene.fly(pose, target, config.frames_per_step)
         captured = []
         for number, world_T_cam in enumerate(flight):
@@ -135,7 +150,18 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
         start_pose=int(start_pose), seed=seed,
         frame_world_T_cam=np.asarray(poses_flown), frame_is_pose=np.asarray(is_pose),
         frame_step=np.asarray(frame_step), pose_indices=np.asarray(visited, dtype=np.int64),
-        coverage=curve, auc=auc(curve), seconds=time.perf_counter() - began)
+        coverage=curve, auc=auc(curve), seconds=time.perf_counter() - began,
+        diagnostics=None if diagnostics is None else diagnostics.summary())
+
+
+def _diagnose(diagnostics: TrajectoryDiagnostics, decision, frames, candidates: np.ndarray,
+              observation: Observation, step: int) -> None:
+    """The planner perceived `frames` (the runner's copies keep the renderer's depth) and
+    then scored some of the candidates: diagnose both."""
+    diagnostics.frames(frames, decision.perceived)
+    scored = decision_candidates(decision, candidates, observation.candidate_world_T_cam,
+                                 observation.box.diagonal)
+    diagnostics.decision(step, decision, scored)
 
 
 def start_poses(scene, n_starts: int) -> np.ndarray:

@@ -13,6 +13,13 @@ First step: the depth network needs m earlier frames, so a trajectory begins
 with a short flight of `initial_frames` frames from a valid neighbour of the
 start pose into it; those frames are depth sources for the start frame only
 and are not stored (frame 0 of the memory is the start frame).
+
+Learning diagnostics (run(..., diagnostics=...)): an observer that measures the networks
+against ground truth (evaluation.learning_diagnostics.TrajectoryDiagnostics, built by the
+caller: this room does not read ground truth). It is shown the rendered frames, what was
+perceived of them and each Decision after the fact; nothing it computes flows back into the
+trajectory, the records or the networks, and it draws none of the explorer's random numbers
+(tests/workers/test_rgb_only_guard.py).
 """
 
 from __future__ import annotations
@@ -37,13 +44,15 @@ from workers.step_record import StepRecord, StoredSurfaceOrder, Trajectory0, cov
 class ExplorationResult:
     """pose_indices: (steps + 1,) int64 poses of the trajectory (start first);
     records: the StepRecords, one per step; reconstruction: the final state;
-    timings: phase -> seconds summed over the trajectory."""
+    timings: phase -> seconds summed over the trajectory ("diagnostics": time spent in the
+    diagnostics observer, 0 without one); diagnostics: the observer's summary() or None."""
 
     pose_indices: np.ndarray
     records: tuple
     reconstruction: Reconstruction
     start: Trajectory0
     timings: dict
+    diagnostics: dict | None = None
 
 
 class Explorer:
@@ -83,13 +92,16 @@ class Explorer:
     def depth_source(self) -> DepthSource:
         return GroundTruthDepth() if self.depth_mode == "ground_truth" else NetworkDepth(self.networks.depth)
 
-    def run(self, scene, start_pose: int, seed: int, trajectory: int = 0) -> ExplorationResult:
-        """Fly config.steps NBV steps from start_pose in `scene` (seeded)."""
+    def run(self, scene, start_pose: int, seed: int, trajectory: int = 0, diagnostics=None) -> ExplorationResult:
+        """Fly config.steps NBV steps from start_pose in `scene` (seeded).
+
+        diagnostics: None, or an observer with frames(frames, perceived), add_pose_frame(frame),
+        decision(step, decision, candidates) and summary() (see the module docstring)."""
         import time
 
         cfg = self.config
         timings = {name: 0.0 for name in ("render", "depth", "carving", "occupancy", "coverage",
-                                          "memory")}
+                                          "memory", "diagnostics")}
 
         def timed(name, fn, *args, **kwargs):
             began = time.perf_counter()
@@ -109,6 +121,9 @@ class Explorer:
             recon.perceive(timed("render", scene.render, world_T_cam))
         frame = timed("render", scene.render_pose, pose)
         first = timed("depth", recon.perceive, frame)
+        if diagnostics is not None:
+            timed("diagnostics", diagnostics.frames, [frame], [first])
+            timed("diagnostics", diagnostics.add_pose_frame, frame)
         timed("carving", recon.integrate, [first])
         recon.refill(everything=True)
         start = Trajectory0(
@@ -142,6 +157,8 @@ class Explorer:
                 candidate_poses = np.stack([scene.pose_grid.world_T_cam(int(c)) for c in pool])
                 candidate_poses[:, :3, 3] /= recon.scale
                 gains = timed("coverage", recon.gains, current, candidate_poses, occupancy, features)
+                if diagnostics is not None:
+                    timed("diagnostics", diagnostics.decision, step, recon.last_decision, pool)
                 target = choose_best(pool, gains, rng)
                 flight = scene.fly(pose, target, cfg.frames_per_step)
             else:
@@ -150,6 +167,9 @@ class Explorer:
             frames = [timed("render", scene.render, world_T_cam) for world_T_cam in flight[:-1]]
             frames.append(timed("render", scene.render_pose, target))
             perceived = [timed("depth", recon.perceive, f) for f in frames]
+            if diagnostics is not None:
+                timed("diagnostics", diagnostics.frames, frames, perceived)
+                timed("diagnostics", diagnostics.add_pose_frame, frames[-1])
             timed("carving", recon.integrate, perceived)
             began = time.perf_counter()
             margin = carving_margin(cfg.margin, step, cfg.steps, recon.box_longest_side)
@@ -175,7 +195,8 @@ class Explorer:
         if self.writer is not None:
             self.writer.end_trajectory()
         return ExplorationResult(pose_indices=np.asarray(visited, dtype=np.int64), records=tuple(records),
-                                 reconstruction=recon, start=start, timings=timings)
+                                 reconstruction=recon, start=start, timings=timings,
+                                 diagnostics=None if diagnostics is None else diagnostics.summary())
 
     def _supervised_queries(self, recon: Reconstruction, new_surface: np.ndarray, margin: float,
                             rng: np.random.Generator) -> np.ndarray:

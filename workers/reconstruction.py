@@ -59,8 +59,39 @@ class Perceived:
     gain: int
 
 
+@dataclass(frozen=True)
+class Decision:
+    """What one scoring of candidates computed, kept for the ground-truth learning
+    diagnostics (evaluation/learning_diagnostics.py); nothing reads it back to decide.
+
+    perceived: the frames perceived since the previous decision, in order (Perceived);
+    view_world_T_cam: (4, 4) normalised camera the decision was made in;
+    candidate_world_T_cam: (C, 4, 4) normalised candidate cameras, in the order of gains;
+    gains: (C,) float64 predicted coverage gains;
+    occupancy: (P,) float32 predicted occupancy of the proxies it used;
+    proxy_xyz: (P, 3) float64 normalised proxy positions.
+    Arrays are read-only copies, so no reader can change what the trajectory goes on with.
+    """
+
+    perceived: tuple
+    view_world_T_cam: np.ndarray
+    candidate_world_T_cam: np.ndarray
+    gains: np.ndarray
+    occupancy: np.ndarray
+    proxy_xyz: np.ndarray
+
+
+def _frozen(array) -> np.ndarray:
+    copy = np.array(array)
+    copy.flags.writeable = False
+    return copy
+
+
 class Reconstruction:
-    """S_t, S'_t and the proxies of one trajectory, fed frame by frame."""
+    """S_t, S'_t and the proxies of one trajectory, fed frame by frame.
+
+    last_decision: the Decision of the latest gains() call (None before the first).
+    """
 
     def __init__(self, box: Box, K: np.ndarray, height: int, width: int, config: ExplorerConfig,
                  models: ModelsConfig, networks: Networks, depth_source: DepthSource, seed: int,
@@ -91,6 +122,8 @@ class Reconstruction:
                                     seed=int(self.rng.integers(1 << 31)))
         self.sources: deque = deque(maxlen=max(1, models.depth.num_sources))
         self.frames_seen = 0
+        self.last_decision: Decision | None = None
+        self._perceived_since_decision: list[Perceived] = []
 
     # ---- perception ------------------------------------------------------------------
     def perceive(self, frame: Frame, keep_as_source: bool = True) -> Perceived:
@@ -115,8 +148,10 @@ class Reconstruction:
             gain = self.surface.coverage_gain(points)
         if keep_as_source:
             self.sources.append((rgb_tensor(frame.rgb), world_T_cam))
-        return Perceived(rgb=frame.rgb, world_T_cam=world_T_cam, depth=depth, usable_depth=usable,
-                         points=points, gain=gain)
+        perceived = Perceived(rgb=frame.rgb, world_T_cam=world_T_cam, depth=depth, usable_depth=usable,
+                              points=points, gain=gain)
+        self._perceived_since_decision.append(perceived)
+        return perceived
 
     def integrate(self, perceived: list[Perceived]) -> tuple[int, int]:
         """Add the frames' points to S_t, carve the proxies and update their histories
@@ -167,7 +202,13 @@ class Reconstruction:
         result = candidate_gains(self.networks.coverage, query, occupancy, features, view_T_candidates,
                                  self.K_torch, self.height, self.width, self.generator,
                                  max_depth=self.config.sensor_range)
-        return result.gains.numpy().astype(np.float64)
+        gains = result.gains.numpy().astype(np.float64)
+        self.last_decision = Decision(
+            perceived=tuple(self._perceived_since_decision), view_world_T_cam=_frozen(world_T_cam),
+            candidate_world_T_cam=_frozen(candidate_world_T_cam), gains=_frozen(gains),
+            occupancy=_frozen(occupancy.numpy()), proxy_xyz=_frozen(self.proxies.points))
+        self._perceived_since_decision = []
+        return gains
 
 
 def choose_best(candidates: np.ndarray, gains: np.ndarray, rng: np.random.Generator) -> int:

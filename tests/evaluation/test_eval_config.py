@@ -50,6 +50,9 @@ def test_bad_policy_names_the_policy_key(policy, message):
     ("progress", "yes", "true or false"),
     ("frames_per_step", True, "must be a number"),
     ("sensor_rnage", 1.0, "unknown key"),
+    ("diagnostics_every", -1, "must be >= 0"),
+    ("diagnostics_every", 2.5, "must be an integer"),
+    ("diagnostics_every", "often", "must be a number"),
 ])
 def test_bad_values_name_their_key(key, value, message):
     with pytest.raises(ConfigError, match=message) as error:
@@ -71,3 +74,11 @@ def test_from_cfg_reads_the_section_and_the_top_level_keys():
     with pytest.raises(ConfigError) as error:
         EvaluationConfig.from_cfg({"policy": "random"})
     assert error.value.key == "evaluation"
+
+
+def test_diagnostics_cadence_defaults_and_turns_off_at_zero():
+    assert build().diagnostics_every == 10
+    config = build(diagnostics_every=3)
+    assert config.diagnostics.every == 3 and config.diagnostics.coverage == config.coverage
+    assert config.as_dict()["diagnostics_every"] == 3
+    assert build(diagnostics_every=0).diagnostics is None

@@ -1,4 +1,5 @@
-"""Explorer parts: config validation, surface cells, histories behind a wall, RGB only."""
+"""Explorer parts: config validation, surface cells, histories behind a wall (the RGB-only
+guard is tests/workers/test_rgb_only_guard.py)."""
 
 import numpy as np
 import pytest
@@ -6,7 +7,6 @@ import pytest
 from conf_errors import ConfigError
 from scenes.camera import intrinsics
 from workers.config import ExplorerConfig
-from workers.explorer import Explorer
 from workers.networks import Networks
 from workers.proxies import ProxyState, pack_history, unpack_history
 from workers.surface_cloud import SurfaceCloud, cell_grid_shape
@@ -85,50 +85,6 @@ def test_camera_history_of_a_point_behind_a_wall_does_not_record_the_camera():
     np.testing.assert_array_equal(proxies.n_in_view, [1, 1, 1])
     np.testing.assert_array_equal(proxies.n_behind, [0, 1, 1])
     np.testing.assert_array_equal(unpack_history(pack_history(proxies.history), 98), proxies.history)
-
-
-class RGBOnlyFrame:
-    """A frame whose ground truth raises when read."""
-
-    def __init__(self, frame):
-        self.rgb = frame.rgb
-        self.world_T_cam = frame.world_T_cam
-
-    @property
-    def depth(self):
-        raise AssertionError("the decision path read Frame.depth")
-
-    @property
-    def mask(self):
-        raise AssertionError("the decision path read Frame.mask")
-
-
-class RGBOnlyScene:
-    def __init__(self, scene):
-        self.scene = scene
-
-    def __getattr__(self, name):
-        if name in ("inside", "surface_triangles", "geometry", "mesh", "renderer"):
-            raise AssertionError(f"the decision path read Scene.{name}")
-        return getattr(self.scene, name)
-
-    def render(self, world_T_cam):
-        return RGBOnlyFrame(self.scene.render(world_T_cam))
-
-    def render_pose(self, index):
-        return RGBOnlyFrame(self.scene.render_pose(index))
-
-
-def test_the_explorer_flies_from_rgb_alone():
-    scene = RGBOnlyScene(castle())
-    models = models_config()
-    explorer = Explorer(explorer_config(steps=3, proxies=500), models, Networks.fresh(models, 0))
-    result = explorer.run(scene, int(scene.start_poses[0]), seed=3)
-    assert len(result.pose_indices) == 4
-    for before, after in zip(result.pose_indices[:-1], result.pose_indices[1:]):
-        assert after in scene.neighbours(int(before))
-    assert result.reconstruction.surface.count > 0
-    assert all(r.depth.max() > 0 for r in result.records)
 
 
 @pytest.mark.parametrize("preset", ["tiny", "cpu", "paper"])
