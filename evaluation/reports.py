@@ -16,6 +16,7 @@ import numpy as np
 
 from evaluation.config import EvaluationConfig
 from evaluation.coverage import CoverageLengths
+from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
 from evaluation.metrics import mean_std
 from evaluation.runner import Trajectory
 
@@ -103,6 +104,7 @@ def trajectory_record(trajectory: Trajectory, scene, config: EvaluationConfig,
         "coverage": trajectory.coverage,
         "auc": trajectory.auc,
         "seconds": trajectory.seconds,
+        **({} if trajectory.diagnostics is None else {"diagnostics": trajectory.diagnostics}),
     }
 
 
@@ -127,8 +129,25 @@ def load_trajectory(path) -> dict:
     return record
 
 
+def _key_means(entries: Sequence[dict]) -> dict:
+    """DIAGNOSTIC_KEYS -> mean over the entries that measured it (None where none did)."""
+    means = {}
+    for key in DIAGNOSTIC_KEYS:
+        values = [entry[key] for entry in entries if entry.get(key) is not None]
+        means[key] = float(np.mean(values)) if values else None
+    return means
+
+
+def diagnostics_means(trajectories: Sequence[Trajectory]) -> dict | None:
+    """The trajectories' learning diagnostics averaged (_key_means); None when none was
+    diagnosed (the baselines)."""
+    diagnosed = [t.diagnostics for t in trajectories if t.diagnostics is not None]
+    return _key_means(diagnosed) if diagnosed else None
+
+
 def summarise(trajectories: Sequence[Trajectory], policies: Sequence[str]) -> dict:
-    """Per scene and policy: AUC mean, std, the per-start AUCs and the mean curve."""
+    """Per scene and policy: AUC mean, std, the per-start AUCs and the mean curve; the
+    learned planners' learning diagnostics (means over starts, then over scenes)."""
     grouped = defaultdict(list)
     scene_order = []
     for trajectory in trajectories:
@@ -151,6 +170,9 @@ def summarise(trajectories: Sequence[Trajectory], policies: Sequence[str]) -> di
                 "mean_curve": np.mean([run.coverage for run in runs], axis=0),
                 "seconds_mean": float(np.mean([run.seconds for run in runs])),
             }
+            diagnostics = diagnostics_means(runs)
+            if diagnostics is not None:
+                per_policy[policy]["diagnostics"] = diagnostics
         scenes[scene_name] = per_policy
     overall = {}
     for policy in policies:
@@ -158,6 +180,10 @@ def summarise(trajectories: Sequence[Trajectory], policies: Sequence[str]) -> di
         if means:
             overall[policy] = {"auc_mean_over_scenes": float(np.mean(means)),
                                "auc_std_over_scenes": float(np.std(means))}
+        per_scene = [scenes[s][policy]["diagnostics"] for s in scene_order
+                     if "diagnostics" in scenes[s].get(policy, {})]
+        if per_scene:
+            overall.setdefault(policy, {})["diagnostics"] = _key_means(per_scene)
     return {"scenes": scenes, "average": overall}
 
 
@@ -178,6 +204,21 @@ def markdown_table(summary: dict, policies: Sequence[str]) -> str:
         entry = summary["average"].get(policy)
         cells.append("-" if entry is None else f"**{entry['auc_mean_over_scenes']:.3f}**")
     lines.append("| **average** | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def diagnostics_table(summary: dict, policies: Sequence[str]) -> str:
+    """The learned planners' learning diagnostics averaged over scenes (rows: policies);
+    empty when no policy was diagnosed."""
+    rows = [(policy, summary["average"][policy]["diagnostics"]) for policy in policies
+            if "diagnostics" in summary["average"].get(policy, {})]
+    if not rows:
+        return ""
+    lines = ["| policy | " + " | ".join(DIAGNOSTIC_KEYS) + " |",
+             "| --- | " + " | ".join("---" for _ in DIAGNOSTIC_KEYS) + " |"]
+    for policy, values in rows:
+        lines.append(f"| {policy} | " + " | ".join("-" if values[key] is None else f"{values[key]:.3f}"
+                                                  for key in DIAGNOSTIC_KEYS) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -212,18 +253,25 @@ def plot_curves(path: Path, scene_name: str, trajectories: Sequence[Trajectory],
     plt.close(figure)
 
 
+def results_line(trajectory: Trajectory) -> dict:
+    """One trajectory's line of results.json; the learned planners' add their diagnostics."""
+    line = {"scene": trajectory.scene_name, "policy": trajectory.policy,
+            "start_number": trajectory.start_number, "start_pose": trajectory.start_pose,
+            "auc": trajectory.auc, "final_coverage": float(trajectory.coverage[-1]),
+            "seconds": trajectory.seconds}
+    if trajectory.diagnostics is not None:
+        line.update({key: trajectory.diagnostics[key] for key in DIAGNOSTIC_KEYS})
+    line["file"] = f"trajectories/{trajectory_filename(trajectory)}"
+    return line
+
+
 def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: EvaluationConfig,
                   scene_descriptions: dict) -> dict:
     """results.json, results.md and coverage_<scene>.png in run_dir; returns the paths."""
     run_dir.mkdir(parents=True, exist_ok=True)
     summary = summarise(trajectories, config.policies)
     results = {"config": config.as_dict(), "scenes_described": scene_descriptions, **summary,
-               "trajectories": [{"scene": t.scene_name, "policy": t.policy,
-                                 "start_number": t.start_number, "start_pose": t.start_pose,
-                                 "auc": t.auc, "final_coverage": float(t.coverage[-1]),
-                                 "seconds": t.seconds,
-                                 "file": f"trajectories/{trajectory_filename(t)}"}
-                                for t in trajectories]}
+               "trajectories": [results_line(t) for t in trajectories]}
     results_path = run_dir / "results.json"
     _write_json(results_path, results)
     table_path = run_dir / "results.md"
@@ -231,6 +279,12 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
              f"{config.n_starts} starts per scene, {config.steps} NBV steps, coverage variant "
              f"`{config.coverage.variant}`, {config.coverage.n_points} ground-truth points.\n\n"
              + markdown_table(summary, config.policies))
+    diagnostics = diagnostics_table(summary, config.policies)
+    if diagnostics:
+        table += ("\n# Learning diagnostics of the learned planners (ground truth, never trained on)\n\n"
+                  f"Means over starts, then scenes; occupancy and gains every "
+                  f"{config.diagnostics_every} steps and at the last (docs/evaluation.md).\n\n"
+                  + diagnostics)
     table_path.write_text(table)
     curve_paths = []
     for scene_name in summary["scenes"]:
