@@ -19,6 +19,7 @@ from learner.initialisation import cube_histories, cube_scene
 from learner.rate_limiter import SamplesPerInsert
 from learner.replay import LOSSES, ReplaySettings, newest_occupancy_targets, with_arrays
 from learner.schedule import make_optimiser
+from memory_store.batch import BatchIds
 from models.camera_history import encode_history
 from models.candidate_gains import candidate_gains
 from models.coverage_net import coverage_loss
@@ -28,12 +29,14 @@ from workers.networks import Networks
 @dataclass(frozen=True)
 class UpdateResult:
     """network: which one was updated; update: its update count after it; loss: the
-    replay loss (None when the batch had nothing to supervise); seconds: wall time."""
+    replay loss (None when the batch had nothing to supervise); seconds: wall time;
+    items: where the batch's items came from (memory_store.BatchIds, (B,) each)."""
 
     network: str
     update: int
     loss: float | None
     seconds: float
+    items: BatchIds | None = None
 
 
 class Learner:
@@ -132,7 +135,7 @@ class Learner:
         self.updates[name] += 1
         value = None if loss is None else float(loss.detach())
         self.last_loss[name] = value if value is not None else self.last_loss[name]
-        result = UpdateResult(name, self.updates[name], value, time.perf_counter() - began)
+        result = UpdateResult(name, self.updates[name], value, time.perf_counter() - began, batch.ids)
         total = self.total_updates
         if total % self.config.publish_every == 0:
             self.version += 1

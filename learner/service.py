@@ -36,23 +36,66 @@ class LearnerSpec:
     stop_when_caught_up: bool = False
 
 
+class _CsvLog:
+    """A CSV file appended to, its header written once: at creation, or again over an empty
+    file (a learner killed before its first flush leaves one). A learner killed while its
+    buffer was being written can leave a torn last row; it is cut off, so the next row does
+    not glue onto it."""
+
+    def __init__(self, path: Path, fields: tuple[str, ...]):
+        self.path = path
+        if path.exists():
+            _cut_torn_row(path)
+        fresh = not path.exists() or path.stat().st_size == 0
+        self._file = open(path, "a", newline="")
+        self._csv = csv.writer(self._file)
+        if fresh:
+            self._csv.writerow(fields)
+            self._file.flush()
+
+    def writerows(self, rows) -> None:
+        self._csv.writerows(rows)
+
+    def flush(self) -> None:
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _cut_torn_row(path: Path) -> None:
+    """Truncate the file after its last newline (to nothing if it has none)."""
+    with open(path, "rb+") as f:
+        size = end = f.seek(0, 2)
+        while end > 0:
+            start = max(end - 4096, 0)
+            f.seek(start)
+            cut = f.read(end - start).rfind(b"\n")
+            if cut >= 0:
+                end = start + cut + 1
+                break
+            end = start
+        if end != size:
+            f.truncate(end)
+
+
 class MetricsLog:
-    """Appends one CSV row per update to <run_dir>/metrics/learner.csv and mirrors the losses
-    to TensorBoard (<run_dir>/tensorboard/learner)."""
+    """Appends one CSV row per update to <run_dir>/metrics/learner.csv, one row per replayed
+    item to <run_dir>/metrics/replay.csv (what each update trained on; newest: 1 for the
+    newest item of its explorer added to the uniform draws, 0 for a uniform draw; step: for
+    depth the step that captured the target frame), and mirrors the losses to TensorBoard
+    (<run_dir>/tensorboard/learner). Both files are flushed together, every 10 updates of a
+    network and at close."""
 
     FIELDS = ("time", "network", "update", "loss", "seconds", "version", "inserts")
+    REPLAY_FIELDS = ("network", "update", "explorer", "trajectory", "step", "newest")
 
     def __init__(self, run_dir: str | Path):
         folder = Path(run_dir) / "metrics"
         folder.mkdir(parents=True, exist_ok=True)
-        self.path = folder / "learner.csv"
-        # Empty counts as new: a learner killed before its first flush leaves an empty file.
-        fresh = not self.path.exists() or self.path.stat().st_size == 0
-        self._file = open(self.path, "a", newline="")
-        self._csv = csv.writer(self._file)
-        if fresh:
-            self._csv.writerow(self.FIELDS)
-            self._file.flush()
+        self._updates = _CsvLog(folder / "learner.csv", self.FIELDS)
+        self._replay = _CsvLog(folder / "replay.csv", self.REPLAY_FIELDS)
+        self.path, self.replay_path = self._updates.path, self._replay.path
         try:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -61,22 +104,31 @@ class MetricsLog:
             self._board = None
 
     def log(self, result: UpdateResult, version: int, inserts: int) -> None:
-        self._csv.writerow([f"{time.time():.3f}", result.network, result.update,
-                            "" if result.loss is None else f"{result.loss:.6g}", f"{result.seconds:.4f}",
-                            version, inserts])
+        self._updates.writerows([[f"{time.time():.3f}", result.network, result.update,
+                                  "" if result.loss is None else f"{result.loss:.6g}", f"{result.seconds:.4f}",
+                                  version, inserts]])
+        if result.items is not None:
+            ids = result.items
+            self._replay.writerows(
+                [result.network, result.update, e, t, s, int(n)]
+                for e, t, s, n in zip(ids.explorer_id.tolist(), ids.trajectory.tolist(), ids.step.tolist(),
+                                      ids.newest.tolist()))
         if self._board is not None and result.loss is not None:
             self._board.add_scalar(f"loss/{result.network}", result.loss, result.update)
         if result.update % 10 == 0:
-            self._file.flush()
+            self._updates.flush()
+            self._replay.flush()
 
     def flush(self) -> None:
-        self._file.flush()
+        self._updates.flush()
+        self._replay.flush()
         if self._board is not None:
             self._board.flush()
 
     def close(self) -> None:
         self.flush()
-        self._file.close()
+        self._updates.close()
+        self._replay.close()
         if self._board is not None:
             self._board.close()
 
