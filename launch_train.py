@@ -37,6 +37,8 @@ class SystemPlan:
     poll_s: float
     progress: bool
     resumed: bool
+    # The training track (workers.config.TRACKS): "rgb", or the "perfect_depth" ablation.
+    track: str = "rgb"
 
 
 def _plain(node):
@@ -87,6 +89,9 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     learner_config = LearnerConfig.from_cfg(plain)
     models = ModelsConfig.from_cfg(plain)
     explorer = ExplorerConfig.from_cfg(plain)
+    if learner_config.track != explorer.track:
+        raise ConfigError("track", f"read as {learner_config.track!r} by the learner and {explorer.track!r} "
+                                   f"by the explorers")
     memory = MemoryConfig.from_cfg(plain)
     scenes = ScenesConfig.from_cfg(plain)
     from launch import check_scene_files
@@ -126,7 +131,7 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
                       poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
-                      resumed=resumed)
+                      resumed=resumed, track=explorer.track)
 
 
 def thread_counts(cpus: int, workers: int, frozen: bool, explorer: int | None = None,
@@ -144,7 +149,8 @@ def thread_counts(cpus: int, workers: int, frozen: bool, explorer: int | None = 
 
 def open_memory(plan: SystemPlan, task: str):
     """The run's memory: created on a first run, opened (and checked to match the explorer
-    config) on a resume; for task=replay any MACARONS memory whose images have the camera's size."""
+    config) on a resume; for task=replay any MACARONS memory whose images have the camera's size.
+    A memory whose trajectories were flown in another track is refused (see memory_depths)."""
     from memory_store import MemoryStore
     from workers.step_record import explorer_schema, macarons_store_settings
 
@@ -156,12 +162,48 @@ def open_memory(plan: SystemPlan, task: str):
         if size != [camera.width, camera.height]:
             raise ConfigError("camera", f"the memory {plan.memory_url} holds {size} (width, height) images, "
                                         f"the camera renders {[camera.width, camera.height]}")
-        return store
-    schema = explorer_schema(spec.explorer, spec.models, camera.height, camera.width)
-    settings = macarons_store_settings(spec.explorer, camera.height, camera.width, spec.memory.slots_per_explorer)
-    if plan.resumed:
-        return MemoryStore.open(plan.memory_url, schema, settings)
-    return MemoryStore.open_or_create(plan.memory_url, schema, settings)
+    else:
+        schema = explorer_schema(spec.explorer, spec.models, camera.height, camera.width)
+        settings = macarons_store_settings(spec.explorer, camera.height, camera.width, spec.memory.slots_per_explorer)
+        store = (MemoryStore.open(plan.memory_url, schema, settings) if plan.resumed
+                 else MemoryStore.open_or_create(plan.memory_url, schema, settings))
+    check_memory_track(store, plan)
+    return store
+
+
+def memory_depths(store) -> set[str]:
+    """The depth sources ("network", "ground_truth") the memory's kept trajectories were flown
+    with (the explorer records it in each trajectory's attributes)."""
+    from memory_store import layout
+
+    depths = set()
+    for explorer in store.explorer_ids():
+        table = store.read_commit_table(explorer)
+        group = store.explorer_group(explorer)
+        for slot in range(store.settings.slots_per_explorer):
+            if table[slot, layout.TRAJECTORY] < 0:
+                continue
+            try:
+                extra = dict(group[layout.slot_name(slot)].attrs).get("extra") or {}
+            except KeyError:          # a slot whose first write has not landed: nothing to replay yet
+                continue
+            if extra.get("depth"):
+                depths.add(str(extra["depth"]))
+    return depths
+
+
+def check_memory_track(store, plan: SystemPlan) -> None:
+    """Occupancy and coverage targets carved from network depth and from the renderer's are not
+    the same experiment: a run replays only trajectories flown in its own track."""
+    from workers.config import TRACKS
+
+    flown = memory_depths(store)
+    foreign = flown - {TRACKS[plan.track]}
+    if foreign:
+        tracks = sorted(track for track, depth in TRACKS.items() if depth in flown)
+        raise ConfigError("track", f"the memory {plan.memory_url} holds trajectories of track(s) {tracks} "
+                                   f"(depth {sorted(flown)}); this run's track is {plan.track!r}. Pass "
+                                   f"track=<the memory's track> or use another memory")
 
 
 def train_task(cfg) -> dict:
@@ -198,6 +240,12 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
             state = load_checkpoint(checkpoint)
         except CheckpointError as error:
             raise ConfigError("resume", f"the run's learner checkpoint cannot be continued: {error}") from error
+        # Checkpoints written before tracks existed were all RGB-only.
+        if state.get("track", "rgb") != plan.track:
+            raise ConfigError("track", f"the learner checkpoint {checkpoint} was trained in track "
+                                       f"{state.get('track', 'rgb')!r}, this run's track is {plan.track!r}: "
+                                       f"a run keeps its track (use another run_dir)")
+    print(track_line(plan, plain), flush=True)
     if task == "train" and plan.budget.trajectories is not None:
         from launch_supervisor import finished_trajectories, remaining_trajectories, trajectory_rows
 
@@ -235,7 +283,18 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
     return _finish(summary, plan, store, inserted_before)
 
 
+def track_line(plan: SystemPlan, plain: dict) -> str:
+    """The console line that names the run's track (and what the perfect-depth track changes)."""
+    if plan.track == "rgb":
+        return "track rgb: explorers perceive depth with the depth network (RGB only)"
+    asked = (plain.get("replay") or {}).get("depth")
+    return (f"track perfect_depth (ablation, the paper's MACARONS-NBV setting): explorers perceive the "
+            f"renderer's depth; the depth network is not trained (replay.depth {asked} -> 0), occupancy "
+            f"and coverage learn from perfect depth")
+
+
 def _finish(summary: dict, plan: SystemPlan, store, inserted_before: int) -> dict:
+    summary["track"] = plan.track
     summary["inserted_steps_before"] = inserted_before
     summary["explorer_threads"] = plan.explorer.threads
     summary["inserted_steps"] = _inserted(store)
@@ -260,7 +319,7 @@ def _inserted(store) -> int:
 
 def _print_summary(summary: dict, plan: SystemPlan) -> None:
     learner = summary.get("learner") or {}
-    lines = [f"run finished ({summary['reason']}) in {summary['seconds']:.0f} s",
+    lines = [f"run finished ({summary['reason']}) in {summary['seconds']:.0f} s, track {plan.track}",
              f"  trajectories finished per explorer, all sessions of the run: "
              f"{summary.get('finished_trajectories') or {}}",
              f"  steps committed: {summary['inserted_steps']} (this run: "

@@ -10,6 +10,13 @@ defaults:
 
 workers: 1
 seed: 0
+# Training track: `rgb` (MACARONS: depth from the depth network, RGB images only) or the
+# ablation `perfect_depth` (the paper's MACARONS-NBV setting: explorers perceive the renderer's
+# depth, occupancy and coverage learn from it, the depth network is not trained: replay.depth
+# is forced to 0). Named in config.yaml, summary.json, checkpoints, exported weights and the
+# console; a run keeps its track. task=evaluate refuses perfect_depth (use the policy
+# macarons_perfect_depth).
+track: rgb
 # null: Hydra's output folder for this job (HydraConfig runtime.output_dir).
 run_dir: null
 resume: null

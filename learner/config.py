@@ -132,6 +132,10 @@ class LearnerConfig:
     publish_every: updates (all networks together) between two weights versions.
     checkpoint_every: updates between two checkpoints (also one at shutdown).
     wait_s: how long the learner sleeps when it is ahead of the data.
+    track: the training track (top-level `track`, workers.config.TRACKS). In `perfect_depth`
+      the explorers perceive the renderer's depth, so the depth network has nothing to learn
+      for them: replay.depth is forced to 0 (it keeps its initial weights), and the run's
+      updates go to occupancy and coverage only.
     """
 
     replay: ReplayConfig
@@ -145,10 +149,17 @@ class LearnerConfig:
     augmentation: AugmentationConfig
     initialisation: InitialisationConfig
     wait_s: float = 0.05
+    track: str = "rgb"
 
     @classmethod
-    def from_dict(cls, d, replay=None) -> "LearnerConfig":
+    def from_dict(cls, d, replay=None, track=None) -> "LearnerConfig":
+        from workers.config import parse_track
+
         section = "learner"
+        track = parse_track(track)
+        replay = ReplayConfig.from_dict(replay)
+        if track == "perfect_depth":
+            replay = ReplayConfig(depth=0, occupancy=replay.occupancy, coverage=replay.coverage)
         d = section_mapping(d, section)
         reject_unknown(d, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
                      "checkpoint_every", "augmentation", "initialisation", "wait_s"), section)
@@ -156,7 +167,7 @@ class LearnerConfig:
                           lambda m, k, s, v: _float(m, k, s, v, 0, open_low=True))
         batch = _per_network(d.get("batch"), "learner.batch", {"depth": 4, "occupancy": 1, "coverage": 1},
                              lambda m, k, s, v: _int(m, k, s, v, 1))
-        return cls(replay=ReplayConfig.from_dict(replay), lr=lr, batch=batch,
+        return cls(replay=replay, lr=lr, batch=batch,
                    weight_decay=_float(d, "weight_decay", section, 0.01),
                    warmup_steps=_int(d, "warmup_steps", section, 200, 0),
                    tolerance=_float(d, "tolerance", section, 2.0, 0, open_low=True),
@@ -164,12 +175,12 @@ class LearnerConfig:
                    checkpoint_every=_int(d, "checkpoint_every", section, 100, 1),
                    augmentation=AugmentationConfig.from_dict(d.get("augmentation")),
                    initialisation=InitialisationConfig.from_dict(d.get("initialisation")),
-                   wait_s=_float(d, "wait_s", section, 0.05, 0, open_low=True))
+                   wait_s=_float(d, "wait_s", section, 0.05, 0, open_low=True), track=track)
 
     @classmethod
     def from_cfg(cls, cfg: Any) -> "LearnerConfig":
-        """From the composed config (dict or DictConfig with `learner` and `replay`)."""
-        return cls.from_dict(_plain(cfg.get("learner")), _plain(cfg.get("replay")))
+        """From the composed config (dict or DictConfig with `learner`, `replay`, `track`)."""
+        return cls.from_dict(_plain(cfg.get("learner")), _plain(cfg.get("replay")), cfg.get("track"))
 
 
 @dataclass(frozen=True)

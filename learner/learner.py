@@ -167,6 +167,9 @@ class Learner:
             "schedulers": {n: s.state_dict() for n, s in self.schedulers.items()},
             "updates": dict(self.updates), "version": self.version, "initialised": self.initialised,
             "last_loss": dict(self.last_loss), "seed": self.seed,
+            # The training track, so that weights exported from this checkpoint say how they
+            # were trained and a run of another track refuses to continue it (launch_train.py).
+            "track": self.config.track,
             "rng": {"torch": torch.get_rng_state(), "generator": self.generator.get_state(),
                     "numpy": self.rng.bit_generator.state, "python": random.getstate()},
         }

@@ -15,6 +15,19 @@ from conf_errors import ConfigError
 from workers.margins import MarginConfig
 
 _SECTION = "explorer"
+# The training tracks (top-level `track` key) and the depth each track's explorers perceive
+# with. `rgb` is MACARONS itself; `perfect_depth` is the paper's MACARONS-NBV ablation (the
+# renderer's depth, so occupancy and coverage learn apart from the depth network), never the
+# default and named in every output of a run.
+TRACKS = {"rgb": "network", "perfect_depth": "ground_truth"}
+
+
+def parse_track(value: Any) -> str:
+    """The top-level `track` key: one of TRACKS (absent: "rgb")."""
+    value = "rgb" if value is None else value
+    if not isinstance(value, str) or value not in TRACKS:
+        raise ConfigError("track", f"must be one of {list(TRACKS)}, got {value!r}")
+    return value
 
 
 def _get(d: Mapping, key: str, default):
@@ -71,6 +84,8 @@ class ExplorerConfig:
     surface_capacity: rows of S_t a trajectory may store; 0: frames x pixels x fraction.
     seed: base seed of the explorer's draws (proxies, back-projection, coverage sampling).
     margin: the carving margin schedule (`margin:` section).
+    track: the training track (top-level `track` key, see TRACKS); `depth` is the depth
+      source it implies for workers.explorer.Explorer.
     """
 
     steps: int = 100
@@ -91,12 +106,18 @@ class ExplorerConfig:
     surface_capacity: int = 0
     seed: int = 0
     margin: MarginConfig = field(default_factory=MarginConfig)
+    track: str = "rgb"
+
+    @property
+    def depth(self) -> str:
+        """The explorer's depth source: "network" (RGB only) or "ground_truth" (perfect depth)."""
+        return TRACKS[self.track]
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any] | None, margin: Mapping[str, Any] | None = None
-                  ) -> "ExplorerConfig":
+    def from_dict(cls, d: Mapping[str, Any] | None, margin: Mapping[str, Any] | None = None,
+                  track: Any = "rgb") -> "ExplorerConfig":
         d = dict(d or {})
-        known = {f for f in cls.__dataclass_fields__ if f != "margin"}
+        known = {f for f in cls.__dataclass_fields__ if f not in ("margin", "track")}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ConfigError(f"{_SECTION}.{unknown[0]}", f"unknown key (known: {sorted(known)})")
@@ -124,11 +145,13 @@ class ExplorerConfig:
             surface_capacity=_int(d, "surface_capacity", 0, 0),
             seed=seed,
             margin=MarginConfig.from_dict(dict(margin or {})),
+            track=parse_track(track),
         )
 
     @classmethod
     def from_cfg(cls, cfg: Any) -> "ExplorerConfig":
-        """From a composed config (plain dict or OmegaConf): its `explorer` and `margin` sections."""
+        """From a composed config (plain dict or OmegaConf): its `explorer` and `margin` sections
+        and the top-level `track`."""
         def plain(node):
             if node is None or isinstance(node, dict):
                 return node
@@ -142,7 +165,7 @@ class ExplorerConfig:
 
         if cfg.get("explorer") is None:
             raise ConfigError(_SECTION, "section is missing (compose a preset)")
-        return cls.from_dict(plain(cfg.get("explorer")), plain(cfg.get("margin")))
+        return cls.from_dict(plain(cfg.get("explorer")), plain(cfg.get("margin")), cfg.get("track"))
 
     def as_dict(self) -> dict:
         return asdict(self)

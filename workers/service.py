@@ -70,8 +70,9 @@ class ExplorerService:
         self.store = MemoryStore.open(spec.memory_url)
         self.writer = MemoryWriter.from_config(self.store, self.explorer_id, spec.memory)
         networks = Networks.fresh(spec.models, spec.seed)
+        # The track decides the depth source: the network (rgb) or the renderer (perfect_depth).
         self.explorer = Explorer(spec.explorer, spec.models, networks, self.explorer_id, self.writer,
-                                 on_step=self._on_step)
+                                 depth=spec.explorer.depth, on_step=self._on_step)
         self.versions_used: set[int] = set()
         self.pull_failures = 0
         self.steps = 0
