@@ -17,12 +17,14 @@ NAMES = ("depth", "occupancy", "coverage")
 
 @dataclass
 class Networks:
-    """depth, occupancy, coverage: the modules; source: where the weights came from."""
+    """depth, occupancy, coverage: the modules; source: where the weights came from; metadata:
+    what a weights file says trained them (None: fresh, or a file without metadata)."""
 
     depth: DepthNet
     occupancy: OccupancyNet
     coverage: CoverageNet
     source: str = "fresh"
+    metadata: dict | None = None
 
     @classmethod
     def fresh(cls, config: ModelsConfig, seed: int = 0) -> "Networks":
@@ -37,27 +39,40 @@ class Networks:
         return nets.eval()
 
     @classmethod
-    def load(cls, path: str | Path, config: ModelsConfig) -> "Networks":
-        """From a torch file holding a mapping with keys depth, occupancy, coverage (state
-        dicts), either at the top level or under "models" (a learner checkpoint)."""
+    def load(cls, path: str | Path, config: ModelsConfig, preset: str | None = None) -> "Networks":
+        """From a weights file (workers/weights_file.py: fp16 parameters and metadata), a learner
+        checkpoint or a bare {depth, occupancy, coverage} mapping, read with weights_only=True.
+
+        A file that does not fit `config` is refused with the file named and every mismatch
+        listed: state-dict keys and shapes, and, for a weights file, the models config it was
+        trained with (a config that differs in a value that keeps the shapes, such as d_min or
+        tau, would still give a different network). `preset` names the configured preset in
+        the message."""
+        from dataclasses import asdict
+
+        from workers.weights_file import WeightsFileError, config_differences, fit_problems, read_weights
+
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"weights file not found: {path}")
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        if isinstance(blob, dict) and "models" in blob and isinstance(blob["models"], dict):
-            blob = blob["models"]
-        missing = [name for name in NAMES if not isinstance(blob, dict) or name not in blob]
-        if missing:
-            raise ValueError(f"weights file {path}: no state dict for {missing} "
-                             f"(expected keys {list(NAMES)}, optionally under 'models')")
+        state_dicts, metadata = read_weights(path)
         nets = cls.fresh(config)
+        shapes = fit_problems(state_dicts, nets.state_dicts())
+        settings = [] if metadata is None else config_differences(metadata.get("models"), asdict(config))
+        if shapes or settings:
+            lines = []
+            for title, problems in (("models config", settings), ("state dicts", shapes)):
+                if problems:
+                    lines.append(f"{title}: {len(problems)} difference(s)")
+                    lines += [f"  {problem}" for problem in problems[:8]]
+                    lines += [f"  ... and {len(problems) - 8} more"] if len(problems) > 8 else []
+            trained_for = "" if metadata is None else f" (trained for preset {metadata.get('preset')!r})"
+            configured = f"the configured preset {preset!r}" if preset else "the configured models"
+            raise WeightsFileError(f"weights file {path}{trained_for} does not fit {configured}:\n  "
+                                   + "\n  ".join(lines))
         for name in NAMES:
-            try:
-                getattr(nets, name).load_state_dict(blob[name])
-            except RuntimeError as error:
-                raise ValueError(f"weights file {path}: {name} does not match the configured "
-                                 f"network: {error}") from error
+            # load_state_dict copies into the fp32 parameters, so fp16 files come back as fp32.
+            getattr(nets, name).load_state_dict(state_dicts[name])
         nets.source = str(path)
+        nets.metadata = metadata
         return nets.eval()
 
     def state_dicts(self) -> dict:

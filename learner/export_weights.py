@@ -1,0 +1,129 @@
+"""Export a learner checkpoint as the weights file that ships with the repository.
+
+    python -m learner.export_weights <run>/checkpoints/latest.pt weights/macarons-cpu.pt
+
+Keeps only the three networks' state dicts, parameters in fp16 (workers/weights_file.py), and
+a metadata dict: the preset name and models config of the run (its config.yaml, beside the
+checkpoints/ folder, or --run-config), the training track, and what trained it (checkpoint,
+update counts, weights version, seed, the run's replay / scene / budget settings). Refuses a
+checkpoint that does not fit the run's models config and a file over the size limit (10 MB:
+nothing is written), then reads the written file back with weights_only=True into the
+configured networks, as task=evaluate will.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import asdict
+from datetime import datetime, timezone
+from pathlib import Path
+
+from conf_errors import ConfigError
+from learner.checkpoint import CheckpointError, load_checkpoint
+from workers.weights_file import (MAX_BYTES, NAMES, WeightsFileError, fit_problems, half_parameters,
+                                  write_weights)
+
+# The run settings recorded as "what trained it" (the rest of config.yaml is the models config,
+# recorded whole, or does not shape the weights).
+RUN_KEYS = ("task_name", "preset_name", "track", "seed", "workers", "replay", "budget", "scene", "margin")
+
+
+class ExportError(ValueError):
+    """The export cannot be done; the message names the file and what is wrong."""
+
+
+def run_config(checkpoint: Path, given: str | Path | None) -> tuple[Path, dict]:
+    """The run's composed config (config.yaml beside checkpoints/, unless given)."""
+    from omegaconf import OmegaConf
+
+    path = Path(given) if given is not None else checkpoint.resolve().parent.parent / "config.yaml"
+    if not path.is_file():
+        raise ExportError(f"{path}: no run config there; pass --run-config <the run's config.yaml> "
+                          f"(it gives the preset and models config the checkpoint was trained with)")
+    return path, OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+
+
+def export(checkpoint: str | Path, output: str | Path, config_path: str | Path | None = None,
+           max_bytes: int = MAX_BYTES) -> dict:
+    """Write the weights file; returns {"path", "bytes", "parameters", "metadata"}."""
+    from models.config import ModelsConfig
+    from workers.config import parse_track
+    from workers.networks import Networks
+
+    checkpoint = Path(checkpoint)
+    try:
+        state = load_checkpoint(checkpoint)
+    except CheckpointError as error:
+        raise ExportError(str(error)) from error
+    config_file, plain = run_config(checkpoint, config_path)
+    try:
+        models = ModelsConfig.from_cfg(plain)
+        run_track = parse_track(plain.get("track"))
+    except ConfigError as error:
+        raise ExportError(f"{config_file}: {error}") from error
+    # Checkpoints written before tracks existed were all RGB-only.
+    track = state.get("track", "rgb")
+    if track != run_track:
+        raise ExportError(f"{checkpoint} was trained in track {track!r} but {config_file} says {run_track!r}: "
+                          f"is it that run's config?")
+    preset = plain.get("preset_name")
+    fresh = Networks.fresh(models)
+    problems = fit_problems(state["models"], fresh.state_dicts())
+    if problems:
+        raise ExportError(f"{checkpoint} does not fit the models config of {config_file} (preset {preset!r}):\n  "
+                          + "\n  ".join(problems[:12]))
+    parameters = {name: {key for key, _ in getattr(fresh, name).named_parameters()} for name in NAMES}
+    try:
+        halves = half_parameters(state["models"], parameters)
+    except WeightsFileError as error:
+        raise ExportError(f"{checkpoint}: {error}") from error
+    metadata = {
+        "preset": preset,
+        "models": asdict(models),
+        "track": track,
+        "trained": {
+            "checkpoint": str(checkpoint.resolve()),
+            "run_config": str(config_file.resolve()),
+            "updates": {k: int(v) for k, v in state["updates"].items()},
+            "version": int(state["version"]),
+            "initialised": bool(state["initialised"]),
+            "seed": int(state["seed"]),
+            "run": {key: plain[key] for key in RUN_KEYS if key in plain},
+        },
+        "exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "dtype": "parameters float16, buffers as trained",
+    }
+    try:
+        size = write_weights(output, halves, metadata, max_bytes)
+    except WeightsFileError as error:
+        raise ExportError(str(error)) from error
+    # What task=evaluate will do with the file: weights_only load, fit check, fp32 networks.
+    Networks.load(output, models, preset)
+    count = sum(int(t.numel()) for name in NAMES for k, t in halves[name].items() if k in parameters[name])
+    return {"path": str(output), "bytes": size, "parameters": count, "metadata": metadata}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m learner.export_weights", description=__doc__.split("\n\n")[0])
+    parser.add_argument("checkpoint", help="a learner checkpoint (<run>/checkpoints/latest.pt)")
+    parser.add_argument("output", help="the weights file to write (weights/macarons-<preset>.pt)")
+    parser.add_argument("--run-config", default=None,
+                        help="the run's config.yaml (default: beside the checkpoint's checkpoints/ folder)")
+    parser.add_argument("--max-mb", type=float, default=MAX_BYTES / 1e6,
+                        help="size limit in MB (default: %(default)s)")
+    args = parser.parse_args(argv)
+    try:
+        done = export(args.checkpoint, args.output, args.run_config, int(args.max_mb * 1e6))
+    except ExportError as error:
+        print(f"export_weights: {error}", file=sys.stderr)
+        return 2
+    meta = done["metadata"]
+    print(f"wrote {done['path']}: {done['bytes'] / 1e6:.2f} MB, {done['parameters']:,} parameters in fp16; "
+          f"preset {meta['preset']!r}, track {meta['track']!r}, updates {meta['trained']['updates']}, "
+          f"weights version {meta['trained']['version']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
