@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from evaluation.config import EvaluationConfig
+from evaluation.config import LEARNED_POLICIES, EvaluationConfig
 from evaluation.policy import Observation, Policy, best_with_ties, prefer_unvisited
 from evaluation.voxels import OccupancyGrid
 from scenes.types import Box
@@ -102,7 +102,7 @@ def make_policy(name: str, config: EvaluationConfig) -> Policy:
                                          config.coverage.sensor_range)
     if name == "oracle":
         return GreedyOracle()
-    if name in ("macarons", "macarons_perfect_depth"):
+    if name in LEARNED_POLICIES:
         # The learned planner lives in the workers room; imported only when asked for.
         from workers.planner import make_planner
 

@@ -14,10 +14,13 @@ from typing import Any, Mapping
 from conf_errors import ConfigError
 
 VARIANTS = ("visibility", "backprojection")
-POLICIES = ("random", "volumetric", "oracle", "macarons", "macarons_perfect_depth")
-# The learned planners (workers.planner): they need `evaluation.weights` and the explorer /
-# models sections, gathered into EvaluationConfig.planner by from_cfg.
-LEARNED_POLICIES = ("macarons", "macarons_perfect_depth")
+POLICIES = ("random", "volumetric", "oracle", "macarons", "macarons_perfect_depth",
+            "macarons_untrained", "macarons_perfect_depth_untrained")
+# The learned planners (workers.planner): they need the explorer / models sections, gathered
+# into EvaluationConfig.planner by from_cfg; the trained ones also a weights file
+# (evaluation/learned_weights.py), the untrained controls fresh seeded networks.
+LEARNED_POLICIES = ("macarons", "macarons_perfect_depth", "macarons_untrained",
+                    "macarons_perfect_depth_untrained")
 
 
 def _number(section: str, d: Mapping[str, Any], key: str, kind, low=None, high=None,
@@ -128,7 +131,11 @@ class EvaluationConfig:
     seed: base seed of point sampling and of the random policies.
     progress: draw a progress bar.
     write_trajectories: one JSON file per (scene, policy, start).
-    weights: checkpoint of the learned planners, or None (freshly initialised, seeded).
+    weights: weights file or learner checkpoint of the trained learned planners, or None
+      (then shipped_weights, the file that ships with the repository, is used).
+    shipped_weights: repository-relative path of the shipped weights, or None.
+    weights_used: evaluation.learned_weights.WeightsChoice, the checked file the trained
+      learned planners fly with (set by from_cfg when one is asked for), else None.
     diagnostics_every: cadence of the learning diagnostics of the learned planners (and of
       training trajectories), see DiagnosticsConfig; 0: none.
     planner: workers.planner.PlannerSettings when a learned policy is asked for, else None.
@@ -146,6 +153,8 @@ class EvaluationConfig:
     weights: str | None = None
     diagnostics_every: int = 10
     planner: Any = None
+    shipped_weights: str | None = None
+    weights_used: Any = None
 
     @staticmethod
     def from_dict(d: Mapping[str, Any], policy: Any = None, seed: int = 0) -> "EvaluationConfig":
@@ -156,7 +165,7 @@ class EvaluationConfig:
         known = {"variant", "n_points", "sensor_range", "depth_tolerance", "cover_distance",
                  "pixel_slack", "voxel_cells", "ray_stride", "steps", "n_starts",
                  "frames_per_step", "progress", "write_trajectories", "weights",
-                 "diagnostics_every"}
+                 "diagnostics_every", "shipped_weights"}
         for key in d:
             if key not in known:
                 raise ConfigError(f"{section}.{key}", f"unknown key; known: {sorted(known)}")
@@ -184,6 +193,9 @@ class EvaluationConfig:
         weights = d.get("weights")
         if weights is not None and (not isinstance(weights, str) or not weights):
             raise ConfigError(f"{section}.weights", f"must be a checkpoint path or null, got {weights!r}")
+        shipped = d.get("shipped_weights")
+        if shipped is not None and (not isinstance(shipped, str) or not shipped):
+            raise ConfigError(f"{section}.shipped_weights", f"must be a path or null, got {shipped!r}")
         if isinstance(seed, bool) or not isinstance(seed, int):
             raise ConfigError("seed", f"must be an integer, got {seed!r}")
         return EvaluationConfig(
@@ -197,6 +209,7 @@ class EvaluationConfig:
             progress=bool(d.get("progress", True)),
             write_trajectories=bool(d.get("write_trajectories", True)),
             weights=weights,
+            shipped_weights=shipped,
             diagnostics_every=_number(section, {"diagnostics_every": d.get("diagnostics_every", 10)},
                                       "diagnostics_every", int, low=0),
         )
@@ -213,12 +226,24 @@ class EvaluationConfig:
         if policy is not None and not isinstance(policy, str):
             policy = [str(name) for name in policy]
         config = EvaluationConfig.from_dict(plain, policy=policy, seed=cfg.get("seed", 0))
+        from workers.config import parse_track
+
+        if parse_track(cfg.get("track", "rgb")) != "rgb":
+            raise ConfigError("track", "is a training setting; task=evaluate flies the perfect-depth planner "
+                                       "as a policy: policy=[macarons_perfect_depth,...]")
         if set(config.policies) & set(LEARNED_POLICIES):
             from dataclasses import replace
 
+            from evaluation.learned_weights import TRAINED_POLICIES, choose_weights
             from workers.planner import PlannerSettings
 
-            config = replace(config, planner=PlannerSettings.from_cfg(cfg, config.weights, config.seed))
+            planner = PlannerSettings.from_cfg(cfg, None, config.seed)
+            if set(config.policies) & set(TRAINED_POLICIES):
+                # Checked here, before any scene is built: a missing or misfit file stops the run.
+                used = choose_weights(config.weights, config.shipped_weights, planner.models, planner.preset)
+                planner = replace(planner, weights=used.path)
+                config = replace(config, weights_used=used)
+            config = replace(config, planner=planner)
         return config
 
     @property

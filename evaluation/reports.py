@@ -207,6 +207,26 @@ def markdown_table(summary: dict, policies: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def learned_lines(learned: dict, gains: dict) -> str:
+    """Markdown: the weights each learned policy flew with, and what learning adds (trained
+    minus untrained control, AUC averaged over the scenes where both flew)."""
+    if not learned:
+        return ""
+    lines = ["", "Learned policies:", ""]
+    for name, entry in learned.items():
+        if entry["trained"]:
+            said = "shipped weights" if entry["origin"] == "shipped" else "evaluation.weights"
+            lines.append(f"- `{name}`: {said} `{entry['weights']}` ({entry['trained_by']})")
+        else:
+            lines.append(f"- `{name}`: untrained control, {entry['origin']}")
+        if entry.get("note"):
+            lines.append(f"  - warning: {entry['note']}")
+    for name, gain in gains.items():
+        lines.append(f"- what learning adds to `{name}`: {gain['auc_gain_mean_over_scenes']:+.3f} AUC "
+                     f"over `{gain['control']}` (mean over {len(gain['auc_gain_per_scene'])} scene(s))")
+    return "\n".join(lines) + "\n"
+
+
 def diagnostics_table(summary: dict, policies: Sequence[str]) -> str:
     """The learned planners' learning diagnostics averaged over scenes (rows: policies);
     empty when no policy was diagnosed."""
@@ -269,8 +289,13 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
                   scene_descriptions: dict) -> dict:
     """results.json, results.md and coverage_<scene>.png in run_dir; returns the paths."""
     run_dir.mkdir(parents=True, exist_ok=True)
+    from evaluation.learned_weights import learned_policies, learning_gains
+
     summary = summarise(trajectories, config.policies)
+    learned = learned_policies(config)
+    gains = learning_gains(summary, config.policies)
     results = {"config": config.as_dict(), "scenes_described": scene_descriptions, **summary,
+               "learned_policies": learned, "learning_adds": gains,
                "trajectories": [results_line(t) for t in trajectories]}
     results_path = run_dir / "results.json"
     _write_json(results_path, results)
@@ -278,7 +303,7 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
     table = ("# Surface coverage AUC (mean +- std over starts)\n\n"
              f"{config.n_starts} starts per scene, {config.steps} NBV steps, coverage variant "
              f"`{config.coverage.variant}`, {config.coverage.n_points} ground-truth points.\n\n"
-             + markdown_table(summary, config.policies))
+             + markdown_table(summary, config.policies) + learned_lines(learned, gains))
     diagnostics = diagnostics_table(summary, config.policies)
     if diagnostics:
         table += ("\n# Learning diagnostics of the learned planners (ground truth, never trained on)\n\n"

@@ -40,6 +40,10 @@ def run(scenes: Sequence, config: EvaluationConfig, run_dir: Path,
             write_trajectory(folder, trajectory, scene, config, len(points),
                              scene_entry=records[scene.name])
 
+    from evaluation.learned_weights import announcements
+
+    for line in announcements(config):
+        print(line, file=stream)
     trajectories = evaluate(scenes, config, on_trajectory=keep)
     paths = write_reports(run_dir, trajectories, config, records)
     print(paths["table"].read_text(), file=stream)

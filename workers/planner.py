@@ -2,7 +2,11 @@
 
 Frozen weights, RGB and poses only (``macarons``), or the same planner fed the
 renderer's depth instead of the depth network (``macarons_perfect_depth``, the
-paper's MACARONS-NBV / perfect-depth ablation). At each decision it perceives
+paper's MACARONS-NBV / perfect-depth ablation). Each has an untrained control
+(``macarons_untrained``, ``macarons_perfect_depth_untrained``): the same planner with
+freshly initialised networks seeded by the evaluation seed, which is what a training run
+with that seed starts from; the difference between the two is what learning adds (the
+planner's built-in priors, such as preferring unvisited poses, are in both). At each decision it perceives
 the frames flown through since the last one (depth, back-projection into S_t,
 carving and camera histories), then scores the unvisited candidates with the
 occupancy and coverage networks in one batched call and takes the argmax.
@@ -15,7 +19,6 @@ start frame then serves as a source for the next frames' depth.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -29,30 +32,37 @@ from workers.depth_source import GroundTruthDepth, NetworkDepth
 from workers.networks import Networks
 from workers.reconstruction import Reconstruction, choose_best, normalised_pose, unvisited_first
 
-LEARNED_POLICIES = ("macarons", "macarons_perfect_depth")
+# name -> (perfect depth, trained weights)
+LEARNED_VARIANTS = {"macarons": (False, True), "macarons_perfect_depth": (True, True),
+                    "macarons_untrained": (False, False), "macarons_perfect_depth_untrained": (True, False)}
+LEARNED_POLICIES = tuple(LEARNED_VARIANTS)
 
 
 @dataclass(frozen=True)
 class PlannerSettings:
     """What the learned planners need besides the evaluation config.
 
-    explorer, models: the room configs; weights: a checkpoint path, or None for freshly
-    initialised networks seeded with `seed`.
+    explorer, models: the room configs; weights: the weights file of the trained variants
+    (None when only untrained ones are asked for); seed: of the untrained variants' fresh
+    networks; preset: the configured preset's name (named when a file does not fit it).
     """
 
     explorer: ExplorerConfig
     models: ModelsConfig
     weights: str | None = None
     seed: int = 0
+    preset: str | None = None
 
     @classmethod
     def from_cfg(cls, cfg: Mapping[str, Any], weights: str | None, seed: int) -> "PlannerSettings":
-        return cls(ExplorerConfig.from_cfg(cfg), ModelsConfig.from_cfg(cfg), weights, int(seed))
+        preset = cfg.get("preset_name")
+        return cls(ExplorerConfig.from_cfg(cfg), ModelsConfig.from_cfg(cfg), weights, int(seed),
+                   None if preset is None else str(preset))
 
     def as_dict(self) -> dict:
         from dataclasses import asdict
         return {"explorer": self.explorer.as_dict(), "models": asdict(self.models),
-                "weights": self.weights, "seed": self.seed}
+                "weights": self.weights, "seed": self.seed, "preset": self.preset}
 
 
 class MacaronsPlanner(Policy):
@@ -64,12 +74,12 @@ class MacaronsPlanner(Policy):
     needs_frames = True
 
     def __init__(self, explorer: ExplorerConfig, models: ModelsConfig, networks: Networks,
-                 perfect_depth: bool = False, max_frames: int | None = None):
+                 perfect_depth: bool = False, max_frames: int | None = None, name: str | None = None):
         self.explorer = explorer
         self.models = models
         self.networks = networks.eval()
         self.perfect_depth = bool(perfect_depth)
-        self.name = LEARNED_POLICIES[1] if perfect_depth else LEARNED_POLICIES[0]
+        self.name = name or ("macarons_perfect_depth" if perfect_depth else "macarons")
         self.uses_ground_truth = self.perfect_depth
         self.max_frames = max_frames
         self.box: Box | None = None
@@ -109,28 +119,29 @@ class MacaronsPlanner(Policy):
 _NETWORKS: dict = {}
 
 
-def planner_networks(settings: PlannerSettings, stream=sys.stdout) -> Networks:
-    """The planner's networks, loaded (or initialised) once per settings and reused."""
-    key = (settings.weights, settings.seed, repr(settings.models))
+def planner_networks(settings: PlannerSettings, trained: bool = True) -> Networks:
+    """The planner's networks, loaded (trained) or initialised (untrained, seeded) once per
+    settings and reused by every trajectory. The evaluation announces which (evaluation/task.py)."""
+    key = (trained, settings.weights if trained else None, settings.seed, repr(settings.models))
     if key not in _NETWORKS:
-        if settings.weights is None:
+        if not trained:
             nets = Networks.fresh(settings.models, settings.seed)
-            print(f"macarons planner: evaluation.weights is null, using freshly initialised "
-                  f"networks (seed {settings.seed})", file=stream)
+        elif settings.weights is None:
+            raise ValueError("a trained learned policy needs a weights file (PlannerSettings.weights)")
         else:
-            nets = Networks.load(settings.weights, settings.models)
-            print(f"macarons planner: weights from {settings.weights}", file=stream)
+            nets = Networks.load(settings.weights, settings.models, settings.preset)
         _NETWORKS[key] = nets
     return _NETWORKS[key]
 
 
 def make_planner(name: str, config) -> MacaronsPlanner:
     """A fresh planner for evaluation (config: evaluation.config.EvaluationConfig with `planner`)."""
-    if name not in LEARNED_POLICIES:
+    if name not in LEARNED_VARIANTS:
         raise ValueError(f"unknown learned policy {name!r}")
     settings = config.planner
     if settings is None:
         raise ValueError(f"policy {name!r} needs the planner settings (EvaluationConfig.planner)")
-    return MacaronsPlanner(settings.explorer, settings.models, planner_networks(settings),
-                           perfect_depth=name == "macarons_perfect_depth",
-                           max_frames=1 + config.steps * config.frames_per_step)
+    perfect_depth, trained = LEARNED_VARIANTS[name]
+    return MacaronsPlanner(settings.explorer, settings.models, planner_networks(settings, trained),
+                           perfect_depth=perfect_depth,
+                           max_frames=1 + config.steps * config.frames_per_step, name=name)

@@ -10,6 +10,9 @@ evaluation:
   # visibility: frustum + range + depth test; backprojection: the authors' protocol.
   variant: visibility
   write_trajectories: true
-  # Learned planners (policy=macarons / macarons_perfect_depth): a checkpoint path, or null for
-  # freshly initialised networks (seeded with `seed`; the run says so).
+  # Trained learned planners (policy=macarons / macarons_perfect_depth): a weights file or a
+  # learner checkpoint; null: the weights that ship with the repository, `shipped_weights`
+  # (relative to the repository; the run says which it used). The untrained controls
+  # (macarons_untrained / macarons_perfect_depth_untrained) fly fresh networks seeded with `seed`.
   weights: null
+  shipped_weights: weights/macarons-${preset_name}.pt

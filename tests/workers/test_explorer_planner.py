@@ -59,15 +59,21 @@ def test_perfect_depth_reconstructs_the_real_surface():
     assert np.median(distance) < 0.02 * scene.box.diagonal
 
 
-def test_learned_policies_are_registered_with_their_weights_key():
+def test_learned_policies_are_registered_with_their_weights_key(tmp_path):
+    import torch
+
     cfg = tiny_preset()
-    cfg["evaluation"] = dict(cfg["evaluation"], weights=None)
-    cfg["policy"] = ["random", "macarons", "macarons_perfect_depth"]
+    path = tmp_path / "weights.pt"
+    torch.save({"models": Networks.fresh(models_config(), 2).state_dicts()}, path)
+    cfg["evaluation"] = dict(cfg["evaluation"], weights=str(path))
+    cfg["policy"] = ["random", "macarons", "macarons_perfect_depth", "macarons_perfect_depth_untrained"]
     cfg["margin"] = {"schedule": "arctan"}
     config = EvaluationConfig.from_cfg(cfg)
-    assert isinstance(config.planner, PlannerSettings) and config.planner.weights is None
-    planner = make_planner("macarons_perfect_depth", config)
-    assert planner.name == "macarons_perfect_depth" and planner.perfect_depth
+    assert isinstance(config.planner, PlannerSettings) and config.planner.weights == str(path)
+    for name, perfect_depth in (("macarons_perfect_depth", True), ("macarons_perfect_depth_untrained", True),
+                                ("macarons", False)):
+        planner = make_planner(name, config)
+        assert planner.name == name and planner.perfect_depth == perfect_depth
     json.dumps(config.as_dict())
     with pytest.raises(ConfigError, match="evaluation.weights"):
         EvaluationConfig.from_dict(dict(cfg["evaluation"], weights=3), policy="macarons")
@@ -91,8 +97,9 @@ def test_weights_file_round_trip_and_bad_file(tmp_path):
 
 
 def test_task_evaluate_runs_the_learned_planners(tmp_path):
+    # The untrained controls: no weights file needed (the trained variants: tests/evaluation).
     command = [sys.executable, str(ROOT / "launch.py"), "task=evaluate", "preset=tiny",
-               "policy=[random,macarons,macarons_perfect_depth]", "evaluation.steps=3",
+               "policy=[random,macarons_untrained,macarons_perfect_depth_untrained]", "evaluation.steps=3",
                "evaluation.n_starts=1", "explorer.proxies=500", "scene.procedural=[{family: castle, seed: 0}]",
                f"run_dir={tmp_path}"]
     done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
@@ -100,4 +107,4 @@ def test_task_evaluate_runs_the_learned_planners(tmp_path):
     assert "freshly initialised networks (seed 0)" in done.stdout
     results = json.loads((tmp_path / "results.json").read_text())
     text = json.dumps(results)
-    assert "macarons_perfect_depth" in text and '"macarons"' in text
+    assert '"macarons_perfect_depth_untrained"' in text and '"macarons_untrained"' in text

@@ -1,0 +1,30 @@
+"""Weights files for the evaluation tests, written the way learner.export_weights writes them
+(the repository's own weights file is never needed by a test)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from models.config import ModelsConfig
+from workers.networks import Networks
+from workers.weights_file import NAMES, half_parameters, write_weights
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def preset(name: str) -> dict:
+    return OmegaConf.to_container(OmegaConf.load(ROOT / f"conf/preset/{name}.yaml"), resolve=True)
+
+
+def write_weights_file(path, models: ModelsConfig, preset_name: str = "tiny", seed: int = 5,
+                       track: str = "rgb", metadata_models: dict | None = None) -> Networks:
+    """A weights file of fresh networks seeded `seed`; returns those networks."""
+    nets = Networks.fresh(models, seed)
+    parameters = {name: {key for key, _ in getattr(nets, name).named_parameters()} for name in NAMES}
+    metadata = {"preset": preset_name, "models": metadata_models or asdict(models), "track": track,
+                "trained": {"checkpoint": "test", "updates": {"depth": 1, "occupancy": 2, "coverage": 3}}}
+    write_weights(path, half_parameters(nets.state_dicts(), parameters), metadata)
+    return nets
