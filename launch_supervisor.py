@@ -18,8 +18,13 @@ from pathlib import Path
 import ray
 from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError
 
+from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
+
+# The learning diagnostics (ground truth, logged, never trained on) close each row.
 TRAJECTORY_FIELDS = ("explorer", "trajectory", "scene", "start_pose", "steps", "seconds", "steps_per_s",
-                     "wait_s", "weights_versions", "auc", "final_coverage")
+                     "wait_s", "weights_versions", "auc", "final_coverage") + DIAGNOSTIC_KEYS
+# The live display's short names of the diagnostics.
+DIAGNOSTIC_COLUMNS = ("abs rel", "d<1.25", "occ AUROC", "occ acc", "gain rho")
 RUN_STATE = "run_state.json"
 RUN_STATE_FORMAT = "macarons-run-state/1"
 
@@ -48,7 +53,8 @@ def finished_trajectories(run_dir: Path) -> dict[int, int]:
 
 def trajectory_rows(run_dir: Path) -> list[dict]:
     """Every finished trajectory of the run, as metrics/trajectories.csv lists them (explorer,
-    trajectory as ints, auc as a float or None); rows without an explorer number are skipped."""
+    trajectory as ints, auc and the diagnostics as floats or None); rows without an explorer
+    number are skipped."""
     path = Path(run_dir) / "metrics" / "trajectories.csv"
     if not path.is_file():
         return []
@@ -57,10 +63,50 @@ def trajectory_rows(run_dir: Path) -> list[dict]:
         for row in csv.DictReader(handle):
             if not (row.get("explorer") or "").isdigit():
                 continue
-            auc = row.get("auc")
-            rows.append({**row, "explorer": int(row["explorer"]), "trajectory": int(row["trajectory"]),
-                         "auc": float(auc) if auc not in (None, "") else None})
+            numbers = {key: float(row[key]) if row.get(key) not in (None, "") else None
+                       for key in ("auc",) + DIAGNOSTIC_KEYS}
+            rows.append({**row, "explorer": int(row["explorer"]), "trajectory": int(row["trajectory"]), **numbers})
     return rows
+
+
+def upgrade_trajectory_csv(path: Path) -> None:
+    """A metrics/trajectories.csv written before some of TRAJECTORY_FIELDS existed (a resumed
+    older run) is rewritten with the full header, its rows' new columns empty (atomically)."""
+    if not path.is_file():
+        return
+    with open(path, newline="") as handle:
+        header = next(csv.reader(handle), None)
+        rows = list(csv.DictReader(handle, fieldnames=header)) if header else []
+    if header is None or tuple(header) == TRAJECTORY_FIELDS:
+        return
+    if not set(header) <= set(TRAJECTORY_FIELDS):
+        from conf_errors import ConfigError
+
+        raise ConfigError("resume", f"{path} has columns {sorted(set(header) - set(TRAJECTORY_FIELDS))} "
+                                    f"this version does not write")
+    temporary = path.with_name(f".{path.name}.tmp")
+    with open(temporary, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, TRAJECTORY_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(temporary, path)
+
+
+def last_diagnostics(rows) -> dict | None:
+    """DIAGNOSTIC_KEYS -> mean over the explorers' last diagnosed trajectories (None where
+    none measured it); None when no trajectory was diagnosed."""
+    last: dict = {}
+    for row in rows:
+        if any(row.get(key) is not None for key in DIAGNOSTIC_KEYS):
+            if row["explorer"] not in last or row["trajectory"] > last[row["explorer"]]["trajectory"]:
+                last[row["explorer"]] = row
+    if not last:
+        return None
+    means = {}
+    for key in DIAGNOSTIC_KEYS:
+        values = [row[key] for row in last.values() if row.get(key) is not None]
+        means[key] = sum(values) / len(values) if values else None
+    return means
 
 
 def write_run_state(run_dir: Path, finished: dict[int, int]) -> None:
@@ -94,6 +140,7 @@ class Supervisor:
         metrics = plan.run_dir / "metrics"
         (metrics / "coverage").mkdir(parents=True, exist_ok=True)
         self._csv_path = metrics / "trajectories.csv"
+        upgrade_trajectory_csv(self._csv_path)
         fresh = not self._csv_path.exists()
         self._csv_file = open(self._csv_path, "a", newline="")
         self._csv = csv.writer(self._csv_file)
@@ -244,11 +291,14 @@ class Supervisor:
         self._csv_file.flush()
         self.finished[key[0]] = self.finished.get(key[0], 0) + 1
         write_run_state(self.plan.run_dir, self.finished)
-        if coverage:
+        if coverage or summary.get("diagnostics"):
             name = f"explorer{summary['explorer']:03d}_trajectory{summary['trajectory']:05d}.json"
             (self.plan.run_dir / "metrics" / "coverage" / name).write_text(json.dumps(summary))
-            if self._board is not None:
-                self._board.add_scalar(f"auc/explorer{summary['explorer']}", summary["auc"], summary["trajectory"])
+        if self._board is not None:
+            scalars = {"auc": summary.get("auc"), **{key: summary.get(key) for key in DIAGNOSTIC_KEYS}}
+            for tag, value in scalars.items():
+                if value is not None:
+                    self._board.add_scalar(f"{tag}/explorer{summary['explorer']}", value, summary["trajectory"])
         print(f"explorer {summary['explorer']} finished trajectory {summary['trajectory']} on {summary['scene']}: "
               f"{summary['steps']} steps, {summary['steps_per_s']:.2f} steps/s, weights {summary['weights_versions']}"
               + (f", AUC {summary['auc']:.3f}" if "auc" in summary else ""), flush=True)
@@ -372,15 +422,25 @@ class _Display:
     def update(self, progress: dict, status: dict, trajectories: dict, memory: dict | None = None) -> None:
         if self.live is None:
             return
-        from rich.table import Table
-
-        table = Table(title="MACARONS training")
-        for column in ("explorer", "scene", "trajectory", "step", "steps/s", "weights", "waited s", "done"):
-            table.add_column(column)
-        for i in sorted(progress):
-            p = progress[i]
-            table.add_row(str(i), str(p.get("scene")), str(p.get("trajectory")), str(p.get("step")),
-                          f"{p.get('steps_per_s', 0):.2f}", str(p.get("version")), f"{p.get('wait_s', 0):.0f}",
-                          str(p.get("finished")))
+        table = explorer_table(progress)
         table.caption = learner_caption(status, memory)
         self.live.update(table)
+
+
+def explorer_table(progress: dict):
+    """The display's rich Table: a row per explorer (explorer -> its progress() dict), with the
+    learning diagnostics of its trajectory in flight so far (ground truth, never trained on)."""
+    from rich.table import Table
+
+    table = Table(title="MACARONS training")
+    for column in ("explorer", "scene", "trajectory", "step", "steps/s", "weights", "waited s", "done",
+                   *DIAGNOSTIC_COLUMNS):
+        table.add_column(column)
+    for i in sorted(progress):
+        p = progress[i]
+        diagnostics = p.get("diagnostics") or {}
+        table.add_row(str(i), str(p.get("scene")), str(p.get("trajectory")), str(p.get("step")),
+                      f"{p.get('steps_per_s', 0):.2f}", str(p.get("version")), f"{p.get('wait_s', 0):.0f}",
+                      str(p.get("finished")),
+                      *("-" if diagnostics.get(key) is None else f"{diagnostics[key]:.3f}" for key in DIAGNOSTIC_KEYS))
+    return table

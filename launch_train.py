@@ -113,9 +113,13 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     threads = thread_counts(cpus or os.cpu_count() or 1, workers if task == "train" else 0,
                             learner_config.replay.frozen, ray_section.get("explorer_threads"),
                             ray_section.get("learner_threads"))
-    coverage = None
-    if train.get("log_coverage", False):
-        coverage = EvaluationConfig.from_dict(plain["evaluation"], policy="random", seed=seed).coverage
+    # Ground truth the explorers log, never train on: the coverage curve (train.log_coverage)
+    # and the learning diagnostics (evaluation.diagnostics_every), both by the evaluation's protocol.
+    evaluation = None
+    if task == "train" and (plain.get("evaluation") is not None or train.get("log_coverage", False)):
+        evaluation = EvaluationConfig.from_dict(plain.get("evaluation"), policy="random", seed=seed)
+    coverage = evaluation.coverage if evaluation is not None and train.get("log_coverage", False) else None
+    diagnostics = evaluation.diagnostics if evaluation is not None else None
     url = memory.url or str(run_dir / "memory.zarr")
     fault = plain.get("fault")
     if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
@@ -127,7 +131,7 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     explorer_spec = ExplorerSpec(explorer=explorer, models=models, memory=memory, scenes=scenes,
                                  memory_url=url, run_dir=str(run_dir), workers=max(workers, 1), seed=seed,
                                  coverage=coverage, fault=fault, threads=threads["explorer"],
-                                 profile_dir=ray_section.get("profile_dir"))
+                                 profile_dir=ray_section.get("profile_dir"), diagnostics=diagnostics)
     return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
                       poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
@@ -300,6 +304,9 @@ def _finish(summary: dict, plan: SystemPlan, store, inserted_before: int) -> dic
     summary["inserted_steps"] = _inserted(store)
     aucs = [t["auc"] for t in summary["trajectories"] if t.get("auc") is not None]
     summary["objective"] = float(sum(aucs[-plan.workers:]) / len(aucs[-plan.workers:])) if aucs else None
+    from launch_supervisor import last_diagnostics
+
+    summary["diagnostics"] = last_diagnostics(summary["trajectories"])
     (plan.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     _print_summary(summary, plan)
     return summary
@@ -330,6 +337,11 @@ def _print_summary(summary: dict, plan: SystemPlan) -> None:
     if aucs:
         lines.append("  AUC of the last training trajectories (ground truth): "
                      + ", ".join(f"{a:.3f}" for a in aucs[-plan.workers:]))
+    diagnostics = summary.get("diagnostics")
+    if diagnostics:
+        lines.append("  learning diagnostics of each explorer's last trajectory (ground truth, mean): "
+                     + ", ".join(f"{key} {'-' if value is None else f'{value:.3f}'}"
+                                 for key, value in diagnostics.items()))
     memory = summary.get("memory")
     if memory:
         lines.append(f"  memory: {memory['committed_steps']} steps in {memory['trajectories']} kept trajectories, "

@@ -27,7 +27,9 @@ class ExplorerSpec:
     evaluation CoverageConfig to log the ground-truth coverage of each finished trajectory
     (None: not logged); run_dir: the run folder; fault: {"explorer", "after_steps"} makes that
     explorer's process exit once (tests); threads: torch threads of the process; profile_dir:
-    where the actor writes a cProfile of each run() (None: no profile)."""
+    where the actor writes a cProfile of each run() (None: no profile); diagnostics: an
+    evaluation DiagnosticsConfig, the learning diagnostics of each trajectory from ground
+    truth (None: none; logged, never trained on)."""
 
     explorer: object
     models: object
@@ -41,6 +43,7 @@ class ExplorerSpec:
     threads: int = 1
     fault: dict | None = None
     profile_dir: str | None = None
+    diagnostics: object = None
 
 
 class StopRequested(Exception):
@@ -80,6 +83,7 @@ class ExplorerService:
         self.began = time.monotonic()
         self.current = {"scene": None, "trajectory": None, "step": 0}
         self.finished: list[dict] = []
+        self._diagnostics = None            # the trajectory's TrajectoryDiagnostics, for progress()
         self._stopping = False
         self._pull_weights(force=True)
 
@@ -163,8 +167,9 @@ class ExplorerService:
             cpu_before, thread_cpu_before, began_at = time.process_time(), time.thread_time(), time.time()
             versions_before = set(self.versions_used)
             self.versions_used = set()
+            self._diagnostics = self._diagnostics_for(scene, scene_index)
             try:
-                result = self.explorer.run(scene, start, seed, trajectory=number)
+                result = self.explorer.run(scene, start, seed, trajectory=number, diagnostics=self._diagnostics)
             except StopRequested:
                 self.writer.flush()
                 self.versions_used |= versions_before
@@ -181,27 +186,55 @@ class ExplorerService:
                        "thread_cpu_s": time.thread_time() - thread_cpu_before,
                        "began_at": began_at, "ended_at": time.time(),
                        "weights_versions": sorted(self.versions_used),
-                       "pose_indices": result.pose_indices.tolist()}
+                       "pose_indices": result.pose_indices.tolist(),
+                       "diagnostics_s": result.timings["diagnostics"]}
             self.versions_used |= versions_before
             if self.spec.coverage is not None:
                 summary.update(self._coverage(scene, scene_index, result.pose_indices))
+            if result.diagnostics is not None:
+                from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
+
+                summary.update({key: result.diagnostics[key] for key in DIAGNOSTIC_KEYS},
+                               diagnostics=result.diagnostics)
             self.finished.append(summary)
             done.append(summary)
         self.writer.flush()
         return done
 
+    def _ground_truth_points(self, scene, scene_index: int, n_points: int):
+        """The scene's ground-truth surface points (evaluation.surface_points), sampled once per
+        scene and count, seeded by (seed, scene): the coverage log and the diagnostics share them."""
+        from evaluation.surface_points import sample_surface_points
+
+        key = (scene_index, n_points)
+        if key not in self._points:
+            seed = int(np.random.SeedSequence([self.spec.seed, scene_index]).generate_state(1)[0])
+            self._points[key] = sample_surface_points(scene.surface_triangles(), scene.box, n_points, seed,
+                                                      inside=scene.inside)
+        return self._points[key]
+
+    def _diagnostics_for(self, scene, scene_index: int):
+        """The learning diagnostics of the next trajectory (None when off): ground truth the
+        explorer shows its frames and decisions to, logged only (evaluation/learning_diagnostics.py)."""
+        config = self.spec.diagnostics
+        if config is None:
+            return None
+        from evaluation.coverage import CoverageLengths, CoverageTracker
+        from evaluation.learning_diagnostics import TrajectoryDiagnostics
+
+        points = self._ground_truth_points(scene, scene_index, config.coverage.n_points)
+        tracker = CoverageTracker(points.points, scene.K,
+                                  CoverageLengths.from_config(config.coverage, scene.box.diagonal),
+                                  config.coverage.variant, points.outward)
+        return TrajectoryDiagnostics(scene, tracker, config.every, self.spec.explorer.steps)
+
     def _coverage(self, scene, scene_index: int, pose_indices) -> dict:
         """Ground-truth coverage after each pose frame (logged only, never trained on)."""
         from evaluation.coverage import CoverageLengths, CoverageTracker
         from evaluation.metrics import auc
-        from evaluation.surface_points import sample_surface_points
 
         config = self.spec.coverage
-        if scene_index not in self._points:
-            seed = int(np.random.SeedSequence([self.spec.seed, scene_index]).generate_state(1)[0])
-            self._points[scene_index] = sample_surface_points(scene.surface_triangles(), scene.box,
-                                                              config.n_points, seed, inside=scene.inside)
-        points = self._points[scene_index]
+        points = self._ground_truth_points(scene, scene_index, config.n_points)
         tracker = CoverageTracker(points.points, scene.K, CoverageLengths.from_config(config, scene.box.diagonal),
                                   config.variant, points.outward)
         curve = []
@@ -220,7 +253,9 @@ class ExplorerService:
         return {"explorer": self.explorer_id, **self.current, "steps_total": self.steps,
                 "steps_per_s": self.steps / elapsed, "version": self.explorer.weights_version,
                 "versions_used": sorted(self.versions_used), "wait_s": self.wait_s,
-                "finished": len(self.finished), "pull_failures": self.pull_failures, "pid": os.getpid()}
+                "finished": len(self.finished), "pull_failures": self.pull_failures, "pid": os.getpid(),
+                # The running learning diagnostics of the trajectory in flight (the last one's between two).
+                "diagnostics": None if self._diagnostics is None else self._diagnostics.values()}
 
     def close(self) -> None:
         self.writer.close()

@@ -14,6 +14,9 @@ evaluation:
   voxel_cells: 64
   ray_stride: 8
   progress: true
+  # Learning diagnostics of the learned planner, from ground truth (logged, never trained on):
+  # occupancy and coverage-gain diagnostics every this many NBV steps and at the last; 0: none.
+  diagnostics_every: 10
 
 # scenes room: every render's image size and field of view (short side), and the
 # approximate pose-grid size per scene (REFERENCE.md: 456 x 256, fov 60, ~10,000 poses).

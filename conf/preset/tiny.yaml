@@ -14,6 +14,9 @@ evaluation:
   voxel_cells: 16
   ray_stride: 4
   progress: false
+  # Learning diagnostics of the learned planner, from ground truth (logged, never trained on):
+  # occupancy and coverage-gain diagnostics every this many NBV steps and at the last; 0: none.
+  diagnostics_every: 4
 
 # scenes room: every render's image size and field of view (short side), and the
 # approximate pose-grid size per scene (coarse grid (2 x 2 x 2 positions at least) for fast tests).

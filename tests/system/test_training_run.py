@@ -105,6 +105,33 @@ def test_training_trajectories_log_a_ground_truth_coverage_curve(smoke_run):
         assert json.loads(f.read_text())["auc"] == pytest.approx(curve.mean())
 
 
+def test_training_trajectories_log_their_learning_diagnostics(smoke_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
+
+    run_dir, summary = smoke_run
+    rows = list(csv.DictReader(open(run_dir / "metrics" / "trajectories.csv")))
+    assert len(rows) == 2 and all(key in rows[0] for key in DIAGNOSTIC_KEYS)
+    for row in rows:
+        assert float(row["depth_abs_rel"]) >= 0 and 0 <= float(row["depth_delta1"]) <= 1
+        assert 0 <= float(row["occupancy_accuracy"]) <= 1
+        line = next(t for t in summary["trajectories"] if t["explorer"] == int(row["explorer"]))
+        assert line["depth_abs_rel"] == pytest.approx(float(row["depth_abs_rel"]))
+    frames = 1 + STEPS * 2                                 # tiny: 2 frames per step, the start frame has depth
+    for f in sorted((run_dir / "metrics" / "coverage").glob("*.json")):
+        diagnostics = json.loads(f.read_text())["diagnostics"]
+        assert [d["step"] for d in diagnostics["decisions"]] == [0, 4]      # tiny: every 4 steps and the last
+        assert diagnostics["depth_frames"] == frames
+    means = summary["diagnostics"]
+    assert set(means) == set(DIAGNOSTIC_KEYS)
+    assert means["depth_abs_rel"] == pytest.approx(np.mean([float(r["depth_abs_rel"]) for r in rows]))
+    board = EventAccumulator(str(run_dir / "tensorboard" / "explorers"))
+    board.Reload()
+    tags = set(board.Tags()["scalars"])
+    assert {f"{key}/explorer{i}" for key in ("depth_abs_rel", "occupancy_accuracy") for i in (0, 1)} <= tags
+
+
 def test_the_display_shows_the_memory_size_and_rereads_it_only_when_due(smoke_run, monkeypatch):
     from launch_supervisor import MemorySize, learner_caption
 
