@@ -13,7 +13,8 @@ from system_config import ROOT, compose_config
 @pytest.mark.parametrize("override, key", [("workers=0", "workers"), ("replay.depth=-1", "replay.depth"),
                                             ("learner.lr.coverage=-1", "learner.lr.coverage"),
                                             ("budget.minutes=0", "budget.minutes"),
-                                            ("ray.explorer_threads=0", "ray.explorer_threads")])
+                                            ("ray.explorer_threads=0", "ray.explorer_threads"),
+                                            ("evaluation.diagnostics_every=-1", "evaluation.diagnostics_every")])
 def test_bad_values_exit_before_ray(tmp_path, capsys, override, key):
     import ray
 
