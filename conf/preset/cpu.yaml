@@ -16,7 +16,7 @@ evaluation:
   progress: true
   # Learning diagnostics of the learned planner, from ground truth (logged, never trained on):
   # occupancy and coverage-gain diagnostics every this many NBV steps and at the last; 0: none.
-  diagnostics_every: 5
+  diagnostics_every: 10
 
 # scenes room: every render's image size and field of view (short side), and the
 # approximate pose-grid size per scene (the paper's ~10,000-pose grid).
