@@ -18,7 +18,9 @@ from learner.config import AugmentationConfig
 from memory_store.batch import Batch, SamplingKind
 from models.camera_history import encode_history
 from models.candidate_gains import candidate_gains
+from models.cost_volume import plane_depths
 from models.coverage_net import coverage_loss
+from models.depth_hints import plane_sweep_hint
 from models.depth_loss import depth_loss
 from scenes.camera import invert_rigid
 from workers.proxies import unpack_history
@@ -98,8 +100,14 @@ def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: to
     loss_sources = torch.cat([images[:, :m], images[:, m + 1:]], dim=1)
     loss_poses = torch.cat([world_T_cams[:, :m], world_T_cams[:, m + 1:]], dim=1)
     cfg = settings.models.depth
+    hint = None
+    if cfg.hint_planes:
+        hint = plane_sweep_hint(target, loss_sources, target_pose, loss_poses, K,
+                                plane_depths(cfg.d_min, cfg.d_max, cfg.hint_planes, spacing="log"),
+                                cfg.ssim_weight)
     return depth_loss(prediction, target, loss_sources, target_pose, loss_poses, K, cfg.d_min, cfg.d_max,
-                      cfg.ssim_weight, cfg.smoothness_weight).total
+                      cfg.ssim_weight, cfg.smoothness_weight, spacing=cfg.output_spacing,
+                      automask=cfg.automask, hint=hint).total
 
 
 def _view_inputs(proxy_xyz, history_packed, view_world_T_cam, settings: ReplaySettings,

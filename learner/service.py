@@ -156,8 +156,11 @@ class LearnerService:
             self.learner.save()
         # A restarted learner must not redraw the batches it already trained on.
         sampler_seed = [spec.seed, self.learner.total_updates]
+        # Replaying a finished memory (task=replay) acquires nothing new: adding each explorer's
+        # last step to every batch would train on those few steps over and over.
         self.learner.sampler = MemorySampler.from_config(self.store, sampling_kinds(spec.settings.sources),
-                                                         spec.memory, seed=hash(tuple(sampler_seed)) % 2**31)
+                                                         spec.memory, seed=hash(tuple(sampler_seed)) % 2**31,
+                                                         with_newest=not spec.stop_when_caught_up)
         self.metrics = MetricsLog(spec.run_dir)
         self.inserts = 0
         self.waiting_s = 0.0

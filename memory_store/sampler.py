@@ -76,11 +76,12 @@ class MemorySampler:
         self.discarded_reads = 0
 
     @classmethod
-    def from_config(cls, store: MemoryStore, kinds: Mapping[str, SamplingKind], config, seed: int) -> "MemorySampler":
+    def from_config(cls, store: MemoryStore, kinds: Mapping[str, SamplingKind], config, seed: int,
+                    with_newest: bool = True) -> "MemorySampler":
         """From a memory_store.config.MemoryConfig."""
         return cls(
             store, kinds, seed=seed, prefetch_depth=config.prefetch_depth,
-            batch_timeout_s=config.batch_timeout_s, cache_slots=config.cache_slots,
+            batch_timeout_s=config.batch_timeout_s, cache_slots=config.cache_slots, with_newest=with_newest,
         )
 
     # ---- public ---------------------------------------------------------------------------

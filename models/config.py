@@ -66,6 +66,13 @@ class DepthNetConfig:
     ssim_weight: float = 0.85        # photometric: w * (1 - SSIM)/2 + (1 - w) * L1
     smoothness_weight: float = 0.001  # halved per scale
     point_fraction: float = 0.05     # fraction of filtered pixels back-projected
+    plane_spacing: str = "linear"    # cost-volume planes even in depth (paper), "inverse" or "log"
+    output_spacing: str = "inverse"  # network output -> depth: linear in 1/depth (Monodepth2), "log", "linear"
+    soft_argmin: bool = False        # decoder refines the cost volume's soft-argmin (MVS networks)
+    soft_argmin_sharpness: float = 20.0  # initial softmax sharpness over the (weighted) cost
+    photometric_cost: bool = False   # an RGB plane-sweep cost beside the feature cost (MonoRec)
+    automask: bool = False           # loss ignores pixels no warp explains better than none (Monodepth2)
+    hint_planes: int = 0             # planes of the Depth Hints sweep in the loss (log-spaced); 0: no hints
 
     def validate(self, prefix: str = "models.depth"):
         for name in ("encoder_width", "num_planes", "num_sources", "d_min", "d_max"):
@@ -79,6 +86,18 @@ class DepthNetConfig:
             raise ConfigError(f"{prefix}.ssim_weight", f"must be in [0, 1], got {self.ssim_weight}")
         if self.smoothness_weight < 0:
             raise ConfigError(f"{prefix}.smoothness_weight", "must be >= 0")
+        for name in ("plane_spacing", "output_spacing"):
+            if getattr(self, name) not in ("linear", "inverse", "log"):
+                raise ConfigError(f"{prefix}.{name}",
+                                  f"must be 'linear', 'inverse' or 'log', got {getattr(self, name)!r}")
+        if self.soft_argmin and self.output_spacing != self.plane_spacing:
+            # The output refines the soft-argmin position along the planes: one axis for both.
+            raise ConfigError(f"{prefix}.output_spacing",
+                              f"must equal plane_spacing ({self.plane_spacing!r}) when soft_argmin is on, "
+                              f"got {self.output_spacing!r}")
+        _positive(prefix, "soft_argmin_sharpness", self.soft_argmin_sharpness)
+        if self.hint_planes < 0 or self.hint_planes == 1:
+            raise ConfigError(f"{prefix}.hint_planes", f"must be 0 (no hints) or >= 2, got {self.hint_planes}")
         if not 0.0 < self.point_fraction <= 1.0:
             raise ConfigError(f"{prefix}.point_fraction",
                               f"must be in (0, 1], got {self.point_fraction}")

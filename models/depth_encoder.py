@@ -90,7 +90,8 @@ class ConvBlock(nn.Module):
 
 
 class DisparityDecoder(nn.Module):
-    """U-Net decoder with sigmoid disparities at 4 scales (full, 1/2, 1/4, 1/8)."""
+    """U-Net decoder with disparity logits at 4 scales (full, 1/2, 1/4, 1/8); the depth
+    network adds its matching prior and applies the sigmoid."""
 
     def __init__(self, encoder_channels, decoder_channels):
         super().__init__()
@@ -105,7 +106,7 @@ class DisparityDecoder(nn.Module):
         self.heads = nn.ModuleList(nn.Conv2d(decoder_channels[s], 1, 3) for s in range(4))
 
     def forward(self, features, image_size):
-        """features: 5 maps from 1/2 to 1/32; returns 4 disparities, finest first."""
+        """features: 5 maps from 1/2 to 1/32; returns 4 disparity logits, finest first."""
         x = features[-1]
         disparities = {}
         for step, i in enumerate(range(4, -1, -1)):
@@ -116,6 +117,5 @@ class DisparityDecoder(nn.Module):
                 x = torch.cat([x, features[i - 1]], dim=1)
             x = self.up1[step](x)
             if i < 4:
-                disparities[i] = torch.sigmoid(
-                    self.heads[i](F.pad(x, (1, 1, 1, 1), mode="reflect")))
+                disparities[i] = self.heads[i](F.pad(x, (1, 1, 1, 1), mode="reflect"))
         return tuple(disparities[s] for s in range(4))

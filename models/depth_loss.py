@@ -65,11 +65,16 @@ def smoothness_loss(disparity: torch.Tensor, rgb: torch.Tensor) -> torch.Tensor:
 
 @dataclass(frozen=True)
 class DepthLoss:
-    """total: scalar to minimise; photometric, smoothness: (4,) per scale (detached)."""
+    """total: scalar to minimise; photometric, smoothness: (4,) per scale (detached);
+    kept: share of target pixels the photometric term supervises (1 without auto-masking);
+    hinted: share of target pixels (finest scale) where the hint reprojected better and was
+    followed (0 without hints)."""
 
     total: torch.Tensor
     photometric: torch.Tensor
     smoothness: torch.Tensor
+    kept: float = 1.0
+    hinted: float = 0.0
 
 
 def reprojection_errors(depth: torch.Tensor, target_rgb: torch.Tensor, source_rgb: torch.Tensor,
@@ -93,26 +98,57 @@ def reprojection_errors(depth: torch.Tensor, target_rgb: torch.Tensor, source_rg
 def depth_loss(prediction: DepthPrediction, target_rgb: torch.Tensor, source_rgb: torch.Tensor,
                target_world_T_cam: torch.Tensor, source_world_T_cam: torch.Tensor,
                K: torch.Tensor, d_min: float, d_max: float, ssim_weight: float = 0.85,
-               smoothness_weight: float = 0.001) -> DepthLoss:
+               smoothness_weight: float = 0.001, spacing: str = "inverse",
+               automask: bool = False, hint: tuple[torch.Tensor, torch.Tensor] | None = None) -> DepthLoss:
     """The self-supervised loss of DepthNet's prediction for the target frame.
 
     source_rgb (B, s, 3, H, W) and source_world_T_cam (B, s, 4, 4) hold every
-    frame to reproject: the m previous frames and the next one.
+    frame to reproject: the m previous frames and the next one. spacing: how the
+    network's disparities map to depth (its output_spacing).
+
+    automask (Monodepth2): a pixel whose error against some unwarped source is lower
+    than against every warped one (sky, flat colour, what moves with the camera) says
+    nothing about depth; it is left out of the photometric term, which is what keeps
+    sky from pulling depth anywhere without a renderer's mask.
+
+    hint (Depth Hints): (depth (B, 1, H, W), error (B, H, W)) of a plane sweep
+    (models/depth_hints.py); where its error is below the prediction's, |log depth - log hint|
+    is added to that pixel's loss.
     """
     height, width = target_rgb.shape[-2:]
     photometric, smoothness = [], []
+    keep = None
+    hinted = 0.0
+    if automask:
+        unwarped = photometric_error(source_rgb.flatten(0, 1),
+                                     target_rgb[:, None].expand_as(source_rgb).flatten(0, 1),
+                                     ssim_weight).unflatten(0, source_rgb.shape[:2])
+        # A constant margin breaks exact ties (flat sky) towards "no information".
+        identity = unwarped.min(dim=1).values + 1e-5
     for scale, disparity in enumerate(prediction.disparities):
         full = F.interpolate(disparity, size=(height, width), mode="bilinear",
                              align_corners=False)
-        depth = disparity_to_depth(full, d_min, d_max)
+        depth = disparity_to_depth(full, d_min, d_max, spacing)
         errors = reprojection_errors(depth, target_rgb, source_rgb, target_world_T_cam,
                                      source_world_T_cam, K, ssim_weight)
-        photometric.append(errors.min(dim=1).values.mean())
+        best = errors.min(dim=1).values
+        if hint is not None:
+            hint_depth, hint_error = hint
+            follow = (hint_error < best).detach()
+            if scale == 0:
+                hinted = float(follow.to(best.dtype).mean())
+            best = best + follow.to(best.dtype) * (depth.log() - hint_depth.log()).abs()[:, 0]
+        if automask:
+            keep = (errors.min(dim=1).values < identity).to(best.dtype).detach()
+            photometric.append((best * keep).sum() / keep.sum().clamp_min(1.0))
+        else:
+            photometric.append(best.mean())
         rgb_scaled = F.interpolate(target_rgb, size=disparity.shape[-2:], mode="bilinear",
                                    align_corners=False)
         smoothness.append(smoothness_weight / 2 ** scale * smoothness_loss(disparity, rgb_scaled))
     photometric = torch.stack(photometric)
     smoothness = torch.stack(smoothness)
     total = (photometric + smoothness).mean()
+    kept = 1.0 if keep is None else float(keep.mean())
     return DepthLoss(total=total, photometric=photometric.detach(),
-                     smoothness=smoothness.detach())
+                     smoothness=smoothness.detach(), kept=kept, hinted=hinted)

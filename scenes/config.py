@@ -52,6 +52,8 @@ class CameraConfig:
     width: int = 160
     fov_deg: float = 60.0
     grid_poses: int = 10_000
+    # RGB rays per pixel side (the RGB of a pixel is the mean of supersample**2 rays), scenes/render.py.
+    supersample: int = 1
 
     @classmethod
     def from_dict(cls, d, key: str = "camera") -> "CameraConfig":
@@ -63,6 +65,7 @@ class CameraConfig:
             width=_int(d.get("width", default.width), f"{key}.width", 1),
             fov_deg=_float(d.get("fov_deg", default.fov_deg), f"{key}.fov_deg", 0.0, 179.0, low_open=True),
             grid_poses=_int(d.get("grid_poses", default.grid_poses), f"{key}.grid_poses", 1),
+            supersample=_int(d.get("supersample", default.supersample), f"{key}.supersample", 1),
         )
 
 

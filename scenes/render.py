@@ -35,6 +35,23 @@ def _camera_rays(height: int, width: int, K_bytes: bytes) -> np.ndarray:
     return pixel_rays(height, width, K).reshape(-1, 3)
 
 
+@lru_cache(maxsize=8)
+def _subpixel_rays(height: int, width: int, K_bytes: bytes, samples: int) -> np.ndarray:
+    """(samples**2, H * W, 3) rays through a regular samples x samples grid inside each pixel
+    (offsets (k + 0.5) / samples - 0.5), z = 1."""
+    K = np.frombuffer(K_bytes, dtype=np.float64).reshape(3, 3)
+    offsets = (np.arange(samples) + 0.5) / samples - 0.5
+    rays = []
+    for dy in offsets:
+        for dx in offsets:
+            shifted = K.copy()
+            # Moving the principal point by -d moves every ray through pixel + d.
+            shifted[0, 2] -= dx
+            shifted[1, 2] -= dy
+            rays.append(pixel_rays(height, width, shifted).reshape(-1, 3))
+    return np.stack(rays)
+
+
 _LOW = np.uint32(0x00FF00FF)
 _HALF = np.uint32(0x00800080)  # rounds both slots to nearest
 
@@ -57,9 +74,16 @@ class Renderer:
     """Renders frames of one SceneGeometry; appearance tables are built once."""
 
     def __init__(self, geometry: SceneGeometry, up_axis: str, shading: Shading = Shading(),
-                 bilinear: bool = True):
+                 bilinear: bool = True, supersample: int = 1):
+        if int(supersample) < 1:
+            raise ValueError(f"supersample must be >= 1, got {supersample!r}")
         self.geometry = geometry
         self.bilinear = bilinear
+        # RGB is the mean of supersample**2 rays per pixel, as a real sensor integrates light
+        # over its pixel: without it, textures finer than a pixel alias differently from view
+        # to view and photometric matching between frames (depth self-supervision) breaks.
+        # Depth and mask stay those of the pixel-centre ray.
+        self.supersample = int(supersample)
         self.shading = shading
         self.sun = forward_vector(shading.sun_elevation_deg, shading.sun_azimuth_deg, up_axis)
         n_faces = len(geometry.triangles)
@@ -168,24 +192,34 @@ class Renderer:
         world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
         if world_T_cam.shape != (4, 4) or not np.all(np.isfinite(world_T_cam)):
             raise ValueError(f"world_T_cam must be a finite 4x4 matrix, got shape {world_T_cam.shape}")
-        rays_cam = _camera_rays(height, width, np.ascontiguousarray(K, dtype=np.float64).tobytes())
-        directions = rays_cam @ world_T_cam[:3, :3].T
-        hits = self.geometry.intersect(world_T_cam[:3, 3], directions)
+        K_bytes = np.ascontiguousarray(K, dtype=np.float64).tobytes()
+        rays_cam = _camera_rays(height, width, K_bytes)
+        light = self._face_light(world_T_cam[:3, 3])
+        hits, colour = self._shade(world_T_cam, rays_cam, light)
         index = np.flatnonzero(hits.hit)
-        face = hits.face.take(index)
         depth = np.zeros(height * width, dtype=np.float32)
         # Camera-frame rays have z = 1, so the ray parameter is the z-depth.
         depth[index] = hits.t.take(index)
-        rgb = np.empty((height * width, 3), dtype=np.uint8)
-        rgb[:] = self.shading.sky_rgb
-        if len(face):
-            albedo = self._albedo(face, hits.bary_u.take(index), hits.bary_v.take(index))
-            light = self._face_light(world_T_cam[:3, 3]).take(face)
-            rgb[index] = np.clip(albedo * light[:, None] + 0.5, 0, 255).astype(np.uint8)
+        if self.supersample > 1:
+            subpixel = _subpixel_rays(height, width, K_bytes, self.supersample)
+            colour = np.mean([self._shade(world_T_cam, rays, light)[1] for rays in subpixel], axis=0)
+        rgb = np.clip(colour + 0.5, 0, 255).astype(np.uint8)
         mask = np.zeros(height * width, dtype=bool)
         mask[index] = True
         return Frame(rgb=rgb.reshape(height, width, 3), depth=depth.reshape(height, width),
                      mask=mask.reshape(height, width), world_T_cam=world_T_cam)
+
+    def _shade(self, world_T_cam: np.ndarray, rays_cam: np.ndarray, light: np.ndarray):
+        """(hits, colour (N, 3) float32 in [0, 255]) of camera-frame rays (N, 3); sky where nothing is hit."""
+        hits = self.geometry.intersect(world_T_cam[:3, 3], rays_cam @ world_T_cam[:3, :3].T)
+        index = np.flatnonzero(hits.hit)
+        face = hits.face.take(index)
+        colour = np.empty((len(rays_cam), 3), dtype=np.float32)
+        colour[:] = self.shading.sky_rgb
+        if len(face):
+            albedo = self._albedo(face, hits.bary_u.take(index), hits.bary_v.take(index))
+            colour[index] = albedo * light.take(face)[:, None]
+        return hits, colour
 
     def hit_fractions(self, world_T_cams: np.ndarray, K: np.ndarray, height: int, width: int) -> np.ndarray:
         """(P,) share of pixels hitting non-ground geometry, for P poses (cheap: no colour)."""

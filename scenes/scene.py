@@ -130,7 +130,7 @@ def build_scene(mesh: SceneMesh, config: SceneConfig, camera: CameraConfig, name
         half = config.ground_extent * 0.5 * float(max(cam_box.extent[horizontal]))
         mesh = with_ground(mesh, box, half, seed=config.seed)
     geometry = SceneGeometry(mesh)
-    renderer = Renderer(geometry, mesh.up_axis, shading)
+    renderer = Renderer(geometry, mesh.up_axis, shading, supersample=camera.supersample)
     grid = build_pose_grid(geometry, box, cam_box, mesh.up_axis, config, camera)
     if not grid.valid.any():
         raise ValueError(f"scene {name!r} ({mesh.source}): every grid pose is inside or too close to geometry; "

@@ -31,9 +31,13 @@ class Networks:
         """Freshly initialised networks, the same for the same seed."""
         state = torch.random.get_rng_state()
         try:
-            torch.manual_seed(seed)
-            nets = cls(DepthNet(config.depth), OccupancyNet(config.occupancy),
-                       CoverageNet(config.coverage), source=f"fresh (seed {seed})")
+            # One seed per network: a change to one architecture leaves the others' weights as they were.
+            built = []
+            for offset, (make, section) in enumerate(((DepthNet, config.depth), (OccupancyNet, config.occupancy),
+                                                      (CoverageNet, config.coverage))):
+                torch.manual_seed(seed * 3 + offset)
+                built.append(make(section))
+            nets = cls(*built, source=f"fresh (seed {seed})")
         finally:
             torch.random.set_rng_state(state)
         return nets.eval()

@@ -24,6 +24,7 @@ camera:
   height: 90
   width: 160
   fov_deg: 60.0
+  supersample: 2
   grid_poses: 10000
 
 # models room: network sizes. Lengths (d_min, d_max, tau) are in normalised units
@@ -33,12 +34,20 @@ models:
     encoder_width: 32
     decoder_channels: [16, 16, 32, 64, 128]
     num_planes: 48
-    d_min: 0.005
-    d_max: 1.0
+    d_min: 0.02
+    d_max: 2.0
     num_sources: 2
     ssim_weight: 0.85
     smoothness_weight: 0.001
     point_fraction: 0.05
+    # Learning from scratch on CPU (docs/models.md, "What makes depth learn"): log-spaced planes
+    # and output over the range the scenes need, an RGB cost beside the features, auto-masking,
+    # and Depth Hints from a 32-plane sweep.
+    plane_spacing: log
+    output_spacing: log
+    photometric_cost: true
+    automask: true
+    hint_planes: 32
   history:
     elevation_bins: 7
     azimuth_bins: 14

@@ -33,12 +33,20 @@ models:
     encoder_width: 16
     decoder_channels: [8, 16, 16, 32, 64]
     num_planes: 16
-    d_min: 0.01
-    d_max: 1.0
+    d_min: 0.02
+    d_max: 2.0
     num_sources: 2
     ssim_weight: 0.85
     smoothness_weight: 0.001
     point_fraction: 0.05
+    # Learning from scratch on CPU (docs/models.md, "What makes depth learn"): log-spaced planes
+    # and output over the range the scenes need, an RGB cost beside the features, auto-masking,
+    # and Depth Hints from a 8-plane sweep.
+    plane_spacing: log
+    output_spacing: log
+    photometric_cost: true
+    automask: true
+    hint_planes: 8
   history:
     elevation_bins: 7
     azimuth_bins: 14

@@ -52,14 +52,16 @@ def test_replay_csv_rows_are_the_items_of_the_batches_the_updates_used(tiny_memo
     expected, updates = [], {"depth": 0, "occupancy": 0, "coverage": 0}
     for name, ids in used:
         updates[name] += 1
-        assert len(ids.explorer_id) == 1 + config.batch[name]        # one explorer's newest + the draws
+        # Replaying a finished memory (stop_when_caught_up, task=replay): only the uniform draws,
+        # no newest item (nothing is newly acquired).
+        assert len(ids.explorer_id) == config.batch[name] and not ids.newest.any()
         expected += [[name, str(updates[name]), str(e), str(t), str(s), str(int(nw))]
                      for e, t, s, nw in zip(ids.explorer_id.tolist(), ids.trajectory.tolist(), ids.step.tolist(),
                                             ids.newest.tolist())]
     rows = _rows(tmp_path / "metrics" / "replay.csv")
     assert rows[0] == HEADER
     assert rows[1:] == expected
-    assert len(expected) == sum((1 + config.batch[n]) * inserted for n in updates)
+    assert len(expected) == sum(config.batch[n] * inserted for n in updates)
 
 
 def _result(network, update, steps, newest):

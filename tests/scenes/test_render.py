@@ -156,3 +156,38 @@ def test_shading_is_two_sided_lambert_plus_ambient():
         assert frame.rgb[H // 2, W // 2, 0] == pytest.approx(expected, abs=1.0)
     # The sun (azimuth 20) lights the +x side; the -x side gets ambient only.
     assert _light(np.array([-1.0, 0, 0]), shading) == pytest.approx(0.25)
+
+
+def test_supersampled_rgb_is_the_mean_of_the_subpixel_renders_and_depth_is_the_centre_ray():
+    """A 2 x 2 supersampled pixel = the mean of four plain renders whose rays pass a quarter
+    pixel off the centre (moving the principal point by -d moves every ray through +d);
+    depth and mask stay those of the plain render."""
+    cube = mesh_from_trimesh(trimesh.creation.box(extents=(1, 1, 1)), up_axis="z")
+    texture = (np.random.default_rng(0).random((64, 64, 3)) * 255).astype(np.uint8)
+    wall = _quad([[2, -3, -3], [2, 3, -3], [2, 3, 3], [2, -3, 3]], texture=texture,
+                 uv=np.array([[0, 0], [4, 0], [4, 4], [0, 4]], float))
+    mesh = SceneMesh((cube.parts[0], wall), "test", "z")
+    plain = Renderer(SceneGeometry(mesh), "z")
+    super2 = Renderer(SceneGeometry(mesh), "z", supersample=2)
+    world_T_cam = world_T_cam_from_pose([-3.0, 0.2, 0.1], 5.0, 3.0, "z")
+    frame = super2.render(world_T_cam, K, H, W)
+    centre = plain.render(world_T_cam, K, H, W)
+    np.testing.assert_array_equal(frame.depth, centre.depth)
+    np.testing.assert_array_equal(frame.mask, centre.mask)
+    colours = []
+    for dy in (-0.25, 0.25):
+        for dx in (-0.25, 0.25):
+            shifted = K.copy()
+            shifted[0, 2] -= dx
+            shifted[1, 2] -= dy
+            # The float colour before rounding: undo the +0.5 rounding of each plain render
+            # by rendering with the sky and shading of the same renderer.
+            rays = pixel_rays(H, W, shifted).reshape(-1, 3)
+            light = plain._face_light(world_T_cam[:3, 3])
+            colours.append(plain._shade(world_T_cam, rays, light)[1])
+    expected = np.clip(np.mean(colours, axis=0) + 0.5, 0, 255).astype(np.uint8).reshape(H, W, 3)
+    np.testing.assert_array_equal(frame.rgb, expected)
+    # Supersampling really averages: the textured wall differs from the centre-ray render.
+    assert np.abs(frame.rgb.astype(int) - centre.rgb.astype(int)).mean() > 1.0
+    with pytest.raises(ValueError, match="supersample"):
+        Renderer(SceneGeometry(mesh), "z", supersample=0)
