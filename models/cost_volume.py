@@ -105,20 +105,9 @@ def photometric_cost(target_rgb: torch.Tensor, source_rgb: torch.Tensor,
     It has no parameters: it gives the depth a matching signal from the first update on,
     before the features have learned anything.
     """
-    batch, sources, _, height, width = source_rgb.shape
-    K_small = scale_intrinsics(K, width / image_size[1], height / image_size[0])
-    grid, valid = plane_sweep_grids(depths, target_world_T_cam, source_world_T_cam, K_small,
-                                    height, width)
-    planes = depths.shape[0]
-    warped = F.grid_sample(
-        source_rgb.reshape(batch * sources, 3, height, width),
-        grid.reshape(batch * sources, planes * height, width, 2).to(source_rgb.dtype),
-        mode="bilinear", padding_mode="zeros", align_corners=False,
-    ).reshape(batch, sources, 3, planes, height, width)
-    distance = (warped - target_rgb[:, None, :, None]).abs().mean(dim=2)       # (B, m, D, h, w)
-    weight = valid.to(distance.dtype)
-    count = weight.sum(dim=1)
-    cost = (distance * weight).sum(dim=1) / count.clamp_min(1.0)
+    # The images are features with three channels: the same sweep, then a 3x3 window.
+    cost, seen = cost_volume(target_rgb, source_rgb, target_world_T_cam, source_world_T_cam, K, image_size,
+                             depths)
     cost = F.avg_pool2d(F.pad(cost, (1, 1, 1, 1), mode="replicate"), 3, 1)
-    seen = F.adaptive_max_pool2d((count > 0).to(cost.dtype), out_size) > 0
+    seen = F.adaptive_max_pool2d(seen.to(cost.dtype), out_size) > 0
     return F.adaptive_avg_pool2d(cost, out_size), seen
