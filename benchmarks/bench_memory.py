@@ -29,12 +29,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import pickle
 import shutil
 import sys
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -107,18 +106,16 @@ def stand_in_occupancy(recon: Reconstruction, threshold: float, rng: np.random.G
 
 def fly(preset_name: str, steps: int, seed: int = 0, cache: str | None = None):
     """(Trajectory0, [StepRecord], config, models, scene, seconds): one trajectory (module doc);
-    kept in / read from the pickle `cache` when given (flying 100 paper steps takes minutes)."""
+    kept in / read from the `cache` folder when given (flying 100 paper steps takes minutes)."""
     if cache:
-        path = Path(cache) / f"flown_{preset_name}_{steps}_{seed}.pkl"
+        path = Path(cache) / f"flown_{preset_name}_{steps}_{seed}.npz"
         if path.exists():
-            with open(path, "rb") as f:
-                start, records, seconds = pickle.load(f)
+            start, records, seconds = read_flown(path)
             config, models, scene = _settings(preset_name, steps)
             return start, records, config, models, scene, seconds
         out = fly(preset_name, steps, seed)
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "wb") as f:
-            pickle.dump((out[0], out[1], out[5]), f, protocol=pickle.HIGHEST_PROTOCOL)
+        write_flown(path, out[0], out[1], out[5])
         return out
     config, models, scene = _settings(preset_name, steps)
     began = time.perf_counter()
@@ -172,6 +169,25 @@ def fly(preset_name: str, steps: int, seed: int = 0, cache: str | None = None):
         pose, current = target, perceived[-1].world_T_cam
         visited.append(pose)
     return start, records, config, models, scene, time.perf_counter() - began
+
+
+def write_flown(path: Path, start: Trajectory0, records: list, seconds: float) -> None:
+    """A flown trajectory as plain arrays (.npz): unlike a pickle, reading it runs no code."""
+    arrays = {f"start/{f.name}": getattr(start, f.name) for f in fields(Trajectory0)}
+    for i, record in enumerate(records):
+        arrays.update({f"step{i:05d}/{f.name}": np.asarray(getattr(record, f.name)) for f in fields(StepRecord)})
+    np.savez(path, seconds=np.float64(seconds), **arrays)
+
+
+def read_flown(path: Path) -> tuple[Trajectory0, list, float]:
+    """What write_flown wrote, read with allow_pickle=False; the int fields come back as ints."""
+    with np.load(path, allow_pickle=False) as data:
+        start = Trajectory0(**{f.name: data[f"start/{f.name}"] for f in fields(Trajectory0)})
+        steps = sorted({key.split("/")[0] for key in data.files if key.startswith("step")})
+        records = [StepRecord(**{f.name: (int(data[f"{step}/{f.name}"]) if f.type in ("int", int)
+                                          else data[f"{step}/{f.name}"]) for f in fields(StepRecord)})
+                   for step in steps]
+        return start, records, float(data["seconds"])
 
 
 def _settings(preset_name: str, steps: int):
@@ -360,7 +376,7 @@ def main(argv=None):
     parser.add_argument("--with-compact", action="store_true",
                         help="also the zstd 19 set (minutes per trajectory on 2 cores)")
     parser.add_argument("--content-cache", default=None,
-                        help="folder keeping the flown trajectories (pickles) between runs")
+                        help="folder keeping the flown trajectories (.npz) between runs")
     parser.add_argument("--dir", default=None, help="work folder (default: a temporary one, removed after)")
     parser.add_argument("--skip-write", action="store_true")
     parser.add_argument("--skip-sample", action="store_true")

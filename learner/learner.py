@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from learner.checkpoint import LATEST, load_checkpoint, save_checkpoint
+from learner.checkpoint import LATEST, load_checkpoint, plain, save_checkpoint
 from learner.config import NETWORKS, LearnerConfig
 from learner.initialisation import cube_histories, cube_scene
 from learner.rate_limiter import SamplesPerInsert
@@ -170,8 +170,9 @@ class Learner:
             # The training track, so that weights exported from this checkpoint say how they
             # were trained and a run of another track refuses to continue it (launch_train.py).
             "track": self.config.track,
+            # Tensors and plain data only: checkpoints are read with weights_only=True.
             "rng": {"torch": torch.get_rng_state(), "generator": self.generator.get_state(),
-                    "numpy": self.rng.bit_generator.state, "python": random.getstate()},
+                    "numpy": plain(self.rng.bit_generator.state), "python": plain(random.getstate())},
         }
 
     def save(self, path: str | Path | None = None) -> Path:

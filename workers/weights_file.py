@@ -78,6 +78,25 @@ def write_weights(path: str | Path, models: Mapping, metadata: Mapping[str, Any]
     return len(data)
 
 
+def load_error_reason(error: Exception) -> str:
+    """One line saying why torch.load(weights_only=True) refused a file. Torch's own message
+    runs to several lines and suggests weights_only=False, which would run whatever code a
+    crafted file carries: the files of this project never need it."""
+    text = str(error)
+    if "WeightsUnpickler error:" in text:
+        detail = next((line.strip() for line in text.split("WeightsUnpickler error:", 1)[1].splitlines()
+                       if line.strip()), "")
+        if detail.startswith("Unsupported global:"):
+            name = detail.split("GLOBAL", 1)[-1].split(" was not", 1)[0].strip()
+            return (f"it holds {name}, which is neither a tensor nor plain data (a file that would run code "
+                    f"when unpickled); refused")
+        return f"not a torch file of tensors and plain data ({detail or 'unpickling failed'})"
+    if isinstance(error, EOFError):
+        return "the file is empty or cut short"
+    first = text.strip().splitlines()[0] if text.strip() else type(error).__name__
+    return first.split(". ")[0].rstrip(".")
+
+
 def read_weights(path: str | Path) -> tuple[dict, dict | None]:
     """(state dicts by network, metadata or None) from a weights file, a learner checkpoint
     (state dicts under "models") or a bare {depth, occupancy, coverage} mapping; always
@@ -88,7 +107,8 @@ def read_weights(path: str | Path) -> tuple[dict, dict | None]:
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many types for damaged or unsafe files
-        raise WeightsFileError(f"weights file {path} cannot be read with weights_only=True: {error}") from error
+        raise WeightsFileError(f"weights file {path} cannot be read with weights_only=True: "
+                               f"{load_error_reason(error)}") from error
     metadata = None
     if isinstance(blob, dict) and blob.get("format") == FORMAT:
         metadata = blob.get("metadata")

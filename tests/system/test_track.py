@@ -113,7 +113,7 @@ def test_perfect_depth_run_end_to_end_without_ray(tmp_path):
     for key, tensor in learner.learner.networks.depth.state_dict().items():
         assert torch.equal(tensor, depth_before[key])
     checkpoint = tmp_path / "checkpoints" / "latest.pt"
-    assert torch.load(checkpoint, weights_only=False)["track"] == "perfect_depth"
+    assert torch.load(checkpoint, weights_only=True)["track"] == "perfect_depth"
     exported = export(checkpoint, tmp_path / "w.pt")
     assert exported["metadata"]["track"] == "perfect_depth"
     assert exported["metadata"]["trained"]["updates"]["depth"] == 0
