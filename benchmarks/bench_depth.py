@@ -5,7 +5,8 @@ w, every move goes to a random valid neighbour and captures `frames_per_step` fr
 explorer captures them). Every frame with m earlier frames in its walk gets the depth network's
 prediction from the RGB frames and poses alone (workers.depth_source.NetworkDepth, exactly
 what an explorer runs); the renderer's depth scores it on the pixels it hits within the
-sensor range (ground included, sky excluded). abs rel = mean |pred - gt| / gt, delta1 = share
+sensor range (ground included, sky excluded), with the learning diagnostics' own metrics
+(evaluation/learning_metrics.py). abs rel = mean |pred - gt| / gt, delta1 = share
 of pixels with max(pred / gt, gt / pred) < 1.25; per frame, then the mean over a scene's
 frames, then the mean over scenes. Known poses give metric depth: no median scaling.
 
@@ -44,17 +45,9 @@ def flight_poses(scene, walk: int, moves: int, frames_per_step: int, rng: np.ran
     return poses
 
 
-def depth_errors(predicted: np.ndarray, truth: np.ndarray, valid: np.ndarray) -> tuple[float, float] | None:
-    """(abs rel, delta1) over the valid pixels, None when there are none."""
-    if not valid.any():
-        return None
-    p, g = predicted[valid].astype(np.float64), truth[valid].astype(np.float64)
-    p = np.maximum(p, 1e-9)
-    return float(np.mean(np.abs(p - g) / g)), float(np.mean(np.maximum(p / g, g / p) < 1.25))
-
-
 def score_scene(scene, depth_source, walks: int, moves: int, frames_per_step: int, sensor_range: float,
                 seed: int) -> dict:
+    from evaluation.learning_metrics import depth_abs_rel, depth_delta1, depth_valid
     from workers.depth_source import rgb_tensor
     from workers.reconstruction import normalised_pose
 
@@ -70,10 +63,9 @@ def score_scene(scene, depth_source, walks: int, moves: int, frames_per_step: in
             if len(sources) >= m:
                 predicted = depth_source.depth(frame, pose, sources[-m:], scene.K, scale)
                 truth = np.where(frame.mask, frame.depth / scale, 0.0)
-                valid = frame.mask & (truth > 0) & (truth <= sensor_range)
-                errors = depth_errors(predicted, truth, valid)
-                if errors is not None:
-                    per_frame.append(errors)
+                valid = depth_valid(predicted, truth, frame.mask, sensor_range)
+                if valid.any():
+                    per_frame.append((depth_abs_rel(predicted, truth, valid), depth_delta1(predicted, truth, valid)))
             sources.append((rgb_tensor(frame.rgb), pose))
     values = np.array(per_frame) if per_frame else np.full((1, 2), np.nan)
     return {"abs_rel": float(values[:, 0].mean()), "delta1": float(values[:, 1].mean()),

@@ -72,21 +72,24 @@ class TrajectoryDiagnostics:
     scene: the Scene flown (its renders' depth and mask, Scene.inside, render_pose of the
     candidates); tracker: the CoverageTracker of the trajectory's pose frames, which the true
     gains are measured against (the caller's, or add_pose_frame feeds it); every, steps: the
-    cadence (diagnosed_step). Positions the planner reports are normalised; the scene box
-    diagonal brings them back to world units.
+    cadence (diagnosed_step); depth_range: the depth metrics count pixels whose true depth is
+    within it (normalised, the sensor range; None: every hit pixel). Positions the planner
+    reports are normalised; the scene box diagonal brings them back to world units.
 
     Call order: frames(...) for perceived frames, add_pose_frame(frame) after each pose
     frame (when this object keeps the tracker), decision(...) after each scoring of
     candidates; values() / summary() at any time.
     """
 
-    def __init__(self, scene, tracker: CoverageTracker, every: int, steps: int):
+    def __init__(self, scene, tracker: CoverageTracker, every: int, steps: int,
+                 depth_range: float | None = None):
         if every < 1:
             raise ValueError(f"every must be >= 1, got {every}")
         self.scene = scene
         self.tracker = tracker
         self.every, self.steps = int(every), int(steps)
         self.scale = float(scene.box.diagonal)
+        self.max_depth = None if depth_range is None else float(depth_range) * self.scale
         self.depth_abs_rel: list[float] = []
         self.depth_delta1: list[float] = []
         self.per_step: list[dict] = []
@@ -102,7 +105,7 @@ class TrajectoryDiagnostics:
             if seen.depth is None:
                 continue
             predicted = np.asarray(seen.depth, dtype=np.float64) * self.scale
-            valid = depth_valid(predicted, frame.depth, frame.mask)
+            valid = depth_valid(predicted, frame.depth, frame.mask, self.max_depth)
             if valid.any():
                 self.depth_abs_rel.append(depth_abs_rel(predicted, frame.depth, valid))
                 self.depth_delta1.append(depth_delta1(predicted, frame.depth, valid))

@@ -16,14 +16,17 @@ from scipy.stats import rankdata
 DELTA1_RATIO = 1.25
 
 
-def depth_valid(predicted: np.ndarray, truth: np.ndarray, hit: np.ndarray) -> np.ndarray:
-    """(H, W) bool: pixels where the renderer hit geometry (mask, positive finite truth) and
-    the prediction is defined (finite, positive)."""
+def depth_valid(predicted: np.ndarray, truth: np.ndarray, hit: np.ndarray,
+                max_depth: float | None = None) -> np.ndarray:
+    """(H, W) bool: pixels where the renderer hit geometry (mask, positive finite truth) no
+    farther than max_depth (the sensor range: what an explorer back-projects; None: any),
+    and the prediction is defined (finite, positive)."""
     predicted = np.asarray(predicted, dtype=np.float64)
     truth = np.asarray(truth, dtype=np.float64)
     with np.errstate(invalid="ignore"):
-        return (np.asarray(hit, dtype=bool) & np.isfinite(truth) & (truth > 0)
-                & np.isfinite(predicted) & (predicted > 0))
+        valid = (np.asarray(hit, dtype=bool) & np.isfinite(truth) & (truth > 0)
+                 & np.isfinite(predicted) & (predicted > 0))
+        return valid if max_depth is None else valid & (truth <= max_depth)
 
 
 def depth_abs_rel(predicted: np.ndarray, truth: np.ndarray, valid: np.ndarray) -> float:

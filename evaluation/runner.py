@@ -92,7 +92,8 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
     grants_truth = policy.uses_ground_truth
     diagnostics = None
     if policy.name in LEARNED_POLICIES and config.diagnostics_every > 0:
-        diagnostics = TrajectoryDiagnostics(scene, tracker, config.diagnostics_every, config.steps)
+        diagnostics = TrajectoryDiagnostics(scene, tracker, config.diagnostics_every, config.steps,
+                                            depth_range=config.coverage.sensor_range)
 
     def shown(frames):
         if not policy.needs_frames:

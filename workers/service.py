@@ -226,7 +226,8 @@ class ExplorerService:
         tracker = CoverageTracker(points.points, scene.K,
                                   CoverageLengths.from_config(config.coverage, scene.box.diagonal),
                                   config.coverage.variant, points.outward)
-        return TrajectoryDiagnostics(scene, tracker, config.every, self.spec.explorer.steps)
+        return TrajectoryDiagnostics(scene, tracker, config.every, self.spec.explorer.steps,
+                                     depth_range=self.spec.explorer.sensor_range)
 
     def _coverage(self, scene, scene_index: int, pose_indices) -> dict:
         """Ground-truth coverage after each pose frame (logged only, never trained on)."""

@@ -84,3 +84,13 @@ def test_scaling_the_prediction_is_not_forgiven():
     assert depth_abs_rel(2 * truth, truth, valid) == pytest.approx(1.0)
     assert depth_delta1(2 * truth, truth, valid) == 0.0
     assert depth_abs_rel(truth, truth, valid) == 0.0 and depth_delta1(truth, truth, valid) == 1.0
+
+
+def test_depth_valid_counts_only_pixels_within_the_sensor_range():
+    truth = np.array([[0.5, 1.0, 1.5, 0.0]])
+    predicted = np.array([[0.5, 2.0, 3.0, 1.0]])
+    hit = np.array([[True, True, True, False]])
+    np.testing.assert_array_equal(depth_valid(predicted, truth, hit, max_depth=1.0), [[True, True, False, False]])
+    np.testing.assert_array_equal(depth_valid(predicted, truth, hit), [[True, True, True, False]])
+    # Within the range: (0 + 1) / 2 abs rel; the pixel beyond it (abs rel 1 too) is not counted.
+    assert depth_abs_rel(predicted, truth, depth_valid(predicted, truth, hit, max_depth=1.0)) == 0.5
