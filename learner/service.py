@@ -84,8 +84,10 @@ class MetricsLog:
     item to <run_dir>/metrics/replay.csv (what each update trained on; newest: 1 for the
     newest item of its explorer added to the uniform draws, 0 for a uniform draw; step: for
     depth the step that captured the target frame), and mirrors the losses to TensorBoard
-    (<run_dir>/tensorboard/learner). Both files are flushed together, every 10 updates of a
-    network and at close."""
+    (<run_dir>/tensorboard/learner). Both files are flushed after every update (to the OS:
+    a killed process loses no row; an update takes 0.05-3 s, a flush microseconds), so that
+    learner.csv holds every update the checkpoint counts (and those done after it, which a
+    restarted learner does and logs again)."""
 
     FIELDS = ("time", "network", "update", "loss", "seconds", "version", "inserts")
     REPLAY_FIELDS = ("network", "update", "explorer", "trajectory", "step", "newest")
@@ -115,9 +117,8 @@ class MetricsLog:
                                       ids.newest.tolist()))
         if self._board is not None and result.loss is not None:
             self._board.add_scalar(f"loss/{result.network}", result.loss, result.update)
-        if result.update % 10 == 0:
-            self._updates.flush()
-            self._replay.flush()
+        self._updates.flush()
+        self._replay.flush()
 
     def flush(self) -> None:
         self._updates.flush()
