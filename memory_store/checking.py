@@ -1,23 +1,27 @@
 """Walk a memory store and report everything inconsistent (CLI: `python -m memory_store.check <url>`).
 
-Checked: the stamp; every explorer group's commit table (shape, values within range,
-trajectory ids consistent with the ring); every used slot's arrays (present, shapes,
-dtypes as the schema says) and, for committed steps, that every chunk decodes, the step
-table names the right explorer, trajectory and step, and append end offsets grow
-monotonically within capacity.
+Checked: the stamp; every explorer group's commit table (readable, shape, values within
+range, trajectory ids consistent with the ring); every used slot's arrays (present, shapes,
+chunks, dtypes as the schema says) and, for committed steps, that every chunk under their
+rows is there and passes its checksum (each missing or damaged one is reported by array,
+step and file), the step table names the right explorer, trajectory and step, and append
+end offsets grow monotonically within capacity.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from zarr.core.sync import sync
 from zarr.storage import LocalStore
 
 from memory_store import layout
 from memory_store.errors import MemoryStoreError
+from memory_store.integrity import damage_reason
 from memory_store.store import ExplorerStats, MemoryStore, StoreURL
 
 
@@ -84,7 +88,8 @@ def check(url: StoreURL) -> CheckReport:
     try:
         stats = tuple(store.stats().values())
     except MemoryStoreError as err:
-        problems.append(str(err))
+        if str(err) not in problems:  # a damaged commit table, already reported above
+            problems.append(str(err))
         stats = ()
     return CheckReport(str(url), tuple(problems), stats, _leftovers(store))
 
@@ -103,7 +108,6 @@ def _leftovers(store: MemoryStore) -> tuple[str, ...]:
 def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committed: int, here: str) -> list[str]:
     problems: list[str] = []
     settings, schema = store.settings, store.schema
-    n = settings.frames_per_step
     base = f"{layout.explorer_name(explorer)}/{layout.slot_name(slot)}"
     arrays = {}
     specs = dict(layout.stored_arrays(schema))
@@ -113,39 +117,93 @@ def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committ
         except MemoryStoreError as err:
             problems.append(f"{here}: array {name} missing or unreadable ({err})")
             continue
-        shape = layout.array_shape(spec, settings)
-        if array.shape != shape or array.dtype != spec.np_dtype:
-            problems.append(f"{here}/{name}: shape {array.shape} dtype {array.dtype}, schema says {shape} {spec.dtype}")
+        shape, chunks = layout.array_shape(spec, settings), layout.array_chunks(spec, settings)
+        if array.shape != shape or array.chunks != chunks or array.dtype != spec.np_dtype:
+            problems.append(f"{here}/{name}: shape {array.shape} chunks {array.chunks} dtype {array.dtype}, "
+                            f"schema says {shape} {chunks} {spec.dtype}")
             continue
         arrays[name] = array
     try:
-        steps = store.open_array(f"{base}/{layout.STEPS}")[:committed]
-    except Exception as err:
-        return problems + [f"{here}: step table unreadable ({err})"]
-    if committed == 0:
-        return problems
-    expected = np.stack([np.full(committed, explorer), np.full(committed, traj), np.arange(committed)], axis=1)
-    bad = np.nonzero(np.any(steps[:, :3] != expected, axis=1))[0]
-    if bad.size:
-        problems.append(f"{here}: step table rows {bad[:5].tolist()} name another explorer/trajectory/step")
-    ends = steps[:, layout.STEP_FIXED_COLUMNS:]
-    for g, group in enumerate(schema.append_groups):
+        steps_array = store.open_array(f"{base}/{layout.STEPS}")
+    except MemoryStoreError as err:
+        return problems + [f"{here}: step table missing or unreadable ({err})"]
+    # The step table chunk by chunk (one row per step): a damaged row is reported and the
+    # others still checked; append offsets need every row.
+    rows = _read_chunks(steps_array, range(committed))
+    problems += _chunk_problems(store, f"{base}/{layout.STEPS}", steps_array, f"{here}/{layout.STEPS}",
+                                [(i, f"step {i}") for i in range(committed)], rows)
+    good = [i for i, row in enumerate(rows) if not isinstance(row, BaseException)]
+    steps = np.concatenate([rows[i] for i in good]) if good else np.zeros((0, steps_array.shape[1]), np.int64)
+    expected = np.stack([np.full(len(good), explorer), np.full(len(good), traj), np.array(good, dtype=np.int64)], axis=1)
+    bad = np.array(good, dtype=np.int64)[np.any(steps[:, :3] != expected, axis=1)] if good else []
+    if len(bad):
+        problems.append(f"{here}: step table rows {list(bad[:5])} name another explorer/trajectory/step")
+    ends = steps[:, layout.STEP_FIXED_COLUMNS:] if len(good) == committed else None
+    for g, group in enumerate(schema.append_groups if ends is not None else ()):
         capacity = next(a.capacity for a in schema.of_kind("append") if a.append_group == group)
         col = ends[:, g]
         if np.any(np.diff(col) < 0) or col[0] < 0 or col[-1] > capacity:
             problems.append(f"{here}: append group {group} end offsets not monotone within 0..{capacity}: {col.tolist()[:8]}...")
-    last_frame = committed * n
+    if ends is None and schema.append_groups:
+        problems.append(f"{here}: append arrays not checked (their end offsets are in the damaged step table)")
     for name, array in arrays.items():
         spec = specs[name]
-        stop = {"slot": None, "frame": layout.frame_row(settings, last_frame) + 1, "step": committed}.get(spec.kind)
-        if spec.kind == "append":
-            group = schema.append_groups.index(spec.append_group)
-            stop = int(min(max(ends[-1, group], 0), spec.capacity))
-        try:
-            array[...] if stop is None else array[:stop]
-        except Exception as err:
-            problems.append(f"{here}/{name}: committed chunks do not decode ({err!r})")
+        if spec.kind == "append" and ends is None:
+            continue
+        column = ends[:, schema.append_groups.index(spec.append_group)] if spec.kind == "append" else None
+        chunks = _committed_chunks(spec, settings, committed, array, column)
+        values = _read_chunks(array, [i for i, _ in chunks])
+        problems += _chunk_problems(store, f"{base}/{name}", array, f"{here}/{name}", chunks, values)
     return problems
+
+
+def _committed_chunks(spec, settings, committed: int, array, ends) -> list[tuple[int, str]]:
+    """(chunk index along rows, what it holds) of every chunk under the slot's committed rows;
+    ends: the append group's end offset after each committed step (append arrays)."""
+    n = settings.frames_per_step
+    if spec.kind == "frame":  # chunk 0 ends with frame 0, chunk s + 1 holds step s's frames
+        return [(0, "frame 0")] + [(s + 1, f"step {s} (frames {s * n + 1}..{(s + 1) * n})") for s in range(committed)]
+    if spec.kind == "step":
+        return [(s, f"step {s}") for s in range(committed)]
+    rows = array.chunks[0]
+    if spec.kind == "slot":
+        count = -(-array.shape[0] // rows)
+        return [(i, "slot data" if count == 1 else f"slot data rows {i * rows}..{min((i + 1) * rows, array.shape[0]) - 1}")
+                for i in range(count)]
+    end = int(min(max(ends[-1], 0), spec.capacity))
+    out = []
+    for i in range(-(-end // rows)):
+        lo, hi = i * rows, min((i + 1) * rows, end)
+        first, last = (int(np.searchsorted(ends, r, side="right")) for r in (lo, hi - 1))
+        steps = f"step {first}" if first == last else f"steps {first}..{last}"
+        out.append((i, f"{steps} (rows {lo}..{hi - 1})"))
+    return out
+
+
+def _read_chunks(array, indices) -> list:
+    """Each chunk (along rows) read and verified on its own, concurrently: its rows, or the
+    error reading it raised (missing, fails its checksum, does not decode)."""
+    rows = array.chunks[0]
+
+    async def one(i):
+        try:
+            return await array._async_array.getitem(slice(i * rows, min((i + 1) * rows, array.shape[0])))
+        except Exception as err:  # a damaged store is reported, never raised
+            return err
+
+    async def every():
+        return await asyncio.gather(*(one(i) for i in indices))
+
+    return list(sync(every())) if indices else []
+
+
+def _chunk_problems(store: MemoryStore, path: str, array, here: str, chunks, values) -> list[str]:
+    out = []
+    for (i, label), value in zip(chunks, values):
+        if isinstance(value, BaseException):
+            key = array.metadata.encode_chunk_key((i,) + (0,) * (array.ndim - 1))
+            out.append(f"{here} {label}: {damage_reason(value, key)} (file {store.location(f'{path}/{key}')})")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

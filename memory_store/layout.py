@@ -15,6 +15,11 @@
 The commit table lives apart from the data it guards. It is one chunk per
 explorer, written whole (an atomic file replace on local stores) by that
 explorer's writer only, so a reader gets every slot's marker in one read.
+
+Every chunk of every array (commit and step tables included) ends with a crc32c
+checksum (zarr's `crc32c` codec, after compression), and the writer stores every
+chunk it writes, even one of zeros (ARRAY_CONFIG), so a reader can tell a missing
+chunk from zeros (memory_store/integrity.py).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import contextlib
 import warnings
 
 import numpy as np
-from zarr.codecs import BloscCodec, TransposeCodec, ZstdCodec
+from zarr.codecs import BloscCodec, Crc32cCodec, TransposeCodec, ZstdCodec
 from zarr.codecs import Delta as DeltaCodec
 
 from memory_store.codecs import BitDeltaCodec, GreenDeltaCodec
@@ -55,6 +60,16 @@ def append_end_column(schema, spec) -> int:
     return STEP_FIXED_COLUMNS + schema.append_groups.index(spec.append_group)
 
 DEFAULT_APPEND_CHUNK_ROWS = 4096
+
+# zarr leaves out a chunk that is all fill value (and deletes it if it was there): a reader
+# could then not tell a lost chunk from zeros. Every array is written with this config.
+ARRAY_CONFIG = {"write_empty_chunks": True}
+
+
+def checksum() -> list:
+    """The bytes-to-bytes codec(s) ending every chunk's encoding: a crc32c of the compressed
+    bytes, which zarr verifies on every read (a flipped bit or a truncated file raises)."""
+    return [Crc32cCodec()]
 
 
 @contextlib.contextmanager
@@ -173,7 +188,7 @@ def unpack_rows(schema: Schema, pack: str, packed: np.ndarray) -> dict[str, np.n
 
 def zarr_codecs(spec: ArraySpec, typesize: int | None = None) -> tuple[list, list]:
     """(filters, compressors) for zarr.create_array from the spec's codec (typesize: blosc's
-    shuffle unit, the dtype's size by default)."""
+    shuffle unit, the dtype's size by default); the compressors end with the checksum."""
     codec = spec.codec
     filters: list = []
     if codec.transpose is not None:
@@ -205,4 +220,4 @@ def zarr_codecs(spec: ArraySpec, typesize: int | None = None) -> tuple[list, lis
                 typesize=typesize or spec.np_dtype.itemsize,
             )
         ]
-    return filters, compressors
+    return filters, compressors + checksum()

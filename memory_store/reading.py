@@ -1,19 +1,34 @@
 """Named reads of one committed step, for tools, checks and single-array lookups (the
 learner's batches go through MemorySampler). They hide the layout: frames chunked per step,
 packs, append offsets. No seqlock here: callers that race a writer check the slot's
-generation themselves (learner.replay.newest_occupancy_targets does)."""
+generation themselves (learner.replay.newest_occupancy_targets does). A chunk missing or
+failing its checksum raises (memory_store.integrity), never reads as zeros."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from memory_store import layout
+from memory_store.errors import DamagedStoreError
+from memory_store.integrity import DAMAGE_ERRORS, damage_reason
 from memory_store.records import StepRecord
 from memory_store.store import MemoryStore
 
 
 def _prefix(explorer_id: int, slot: int) -> str:
     return f"{layout.explorer_name(explorer_id)}/{layout.slot_name(slot)}"
+
+
+def _read(store: MemoryStore, path: str, selection) -> np.ndarray:
+    """array[selection] of the array at path; a damaged chunk raises DamagedStoreError naming
+    the array (a missing one, MissingChunkError, its key)."""
+    array = store.open_array(path)
+    try:
+        return array[selection]
+    except DamagedStoreError:
+        raise
+    except DAMAGE_ERRORS as err:
+        raise DamagedStoreError(f"memory store at {store.url} is damaged: {path}: {damage_reason(err)}") from err
 
 
 def read_step_array(store: MemoryStore, explorer_id: int, slot: int, name: str, step: int) -> np.ndarray:
@@ -23,8 +38,8 @@ def read_step_array(store: MemoryStore, explorer_id: int, slot: int, name: str, 
         raise ValueError(f"read_step_array reads arrays of kind 'step', {name!r} is {spec.kind!r}")
     prefix = _prefix(explorer_id, slot)
     if not spec.pack:
-        return store.open_array(f"{prefix}/{name}")[step]
-    packed = store.open_array(f"{prefix}/{layout.pack_name(spec.pack)}")[step]
+        return _read(store, f"{prefix}/{name}", step)
+    packed = _read(store, f"{prefix}/{layout.pack_name(spec.pack)}", step)
     return layout.unpack_rows(store.schema, spec.pack, packed)[name]
 
 
@@ -36,23 +51,25 @@ def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> Ste
     committed = int(store.read_commit_table(explorer_id)[slot, layout.COMMITTED])
     if not 0 <= step < committed:
         raise IndexError(f"{prefix}: step {step} is not committed ({committed} steps are)")
-    steps = store.open_array(f"{prefix}/{layout.STEPS}")[...]
-    ids = steps[step, :layout.STEP_FIXED_COLUMNS]
+    # This step's row and the previous one's (where its appended rows begin); the rows of
+    # steps not committed have no chunk to read.
+    steps = _read(store, f"{prefix}/{layout.STEPS}", slice(max(step - 1, 0), step + 1))
+    ids = steps[-1, :layout.STEP_FIXED_COLUMNS]
     n = settings.frames_per_step
     frames = layout.frame_rows(settings, step * n + 1, (step + 1) * n + 1)
 
     def rows_of(spec) -> slice:
         column = layout.append_end_column(schema, spec)
-        return slice(int(steps[step - 1, column]) if step else 0, int(steps[step, column]))
+        return slice(int(steps[0, column]) if step else 0, int(steps[-1, column]))
 
     values: dict[str, dict[str, np.ndarray]] = {"frame": {}, "step": {}, "append": {}}
     for spec in schema.arrays:
         if spec.kind in ("frame", "step", "append") and not spec.pack:
             selection = frames if spec.kind == "frame" else step if spec.kind == "step" else rows_of(spec)
-            values[spec.kind][spec.name] = store.open_array(f"{prefix}/{spec.name}")[selection]
+            values[spec.kind][spec.name] = _read(store, f"{prefix}/{spec.name}", selection)
     for pack, members in schema.packs.items():
         selection = step if members[0].kind == "step" else rows_of(members[0])
-        packed = store.open_array(f"{prefix}/{layout.pack_name(pack)}")[selection]
+        packed = _read(store, f"{prefix}/{layout.pack_name(pack)}", selection)
         values[members[0].kind].update(layout.unpack_rows(schema, pack, packed))
     return StepRecord(explorer_id=int(ids[layout.STEP_EXPLORER]), trajectory=int(ids[layout.STEP_TRAJECTORY]),
                       step=int(ids[layout.STEP_INDEX]), weights_version=int(ids[layout.STEP_WEIGHTS]),
@@ -61,4 +78,4 @@ def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> Ste
 
 def read_frames(store: MemoryStore, explorer_id: int, slot: int, name: str, first: int, stop: int) -> np.ndarray:
     """Frames first .. stop - 1 of frame array `name` (frame 0: the start frame)."""
-    return store.open_array(f"{_prefix(explorer_id, slot)}/{name}")[layout.frame_rows(store.settings, first, stop)]
+    return _read(store, f"{_prefix(explorer_id, slot)}/{name}", layout.frame_rows(store.settings, first, stop))

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import asyncio
+import logging
 import queue
 import threading
 import time
 import zlib
-from collections import OrderedDict
 from typing import Mapping
 
 import numpy as np
@@ -19,8 +18,12 @@ from memory_store.batch import (
     Batch, BatchIds, RaggedArray, SamplingKind, SlotView, frame_step, item_count, item_index, newest_items,
     uniform_items,
 )
-from memory_store.errors import MemoryStoreError, SampleTimeout
+from memory_store.errors import DamagedStoreError, SampleTimeout
+from memory_store.integrity import RefusedItem, RefusedItems
+from memory_store.item_reader import ItemDamage, ItemReader
 from memory_store.store import MemoryStore
+
+logger = logging.getLogger(__name__)
 
 
 class MemorySampler:
@@ -39,6 +42,9 @@ class MemorySampler:
 
     A read is accepted only if the slot's generation is the same before and after it
     (the writer bumps it before reusing a slot), so no item mixes two trajectories.
+    An item with a chunk missing or failing its checksum is refused, never read as zeros:
+    a uniform draw is drawn again, a damaged newest item leaves its explorer out of that
+    batch; `refused` counts and names them (logged once per item, as a warning).
     """
 
     def __init__(
@@ -62,10 +68,8 @@ class MemorySampler:
         self._n = store.settings.frames_per_step
         self._validate_kinds()
         self._lock = threading.Lock()
-        self._arrays: dict[tuple[int, int, str], zarr.Array] = {}
+        self._reader = ItemReader(store, cache_slots)
         self._commit_arrays: dict[int, zarr.Array] = {}
-        self._cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
-        self._cache_slots = max(1, int(cache_slots))
         self._rngs: dict[tuple[str, int], np.random.Generator] = {}
         # (kind, explorer) -> ((slot, generation, index), data) of the newest item last read:
         # several updates in a row between two commits read it once.
@@ -74,6 +78,7 @@ class MemorySampler:
         self._explorers: list[int] = []
         self._explorers_listed_at = -1e9
         self.discarded_reads = 0
+        self.refused = RefusedItems(logger)
 
     @classmethod
     def from_config(cls, store: MemoryStore, kinds: Mapping[str, SamplingKind], config, seed: int,
@@ -153,10 +158,13 @@ class MemorySampler:
             last = item_index(kind, item_count(kind, view.committed, self._n) - 1)
             if not first <= index <= last:
                 break
-            data = self._read_item(kind, view, index)
+            data = self._read_items(kind, [(view, index, False)])[0]
             fresh = self._read_commit_table(explorer_id)
             if fresh[view.slot, layout.GENERATION] != view.generation:
                 break
+            if isinstance(data, ItemDamage):
+                raise DamagedStoreError(f"memory store at {self.store.url} is damaged: "
+                                        f"{self._refused(kind_name, view, index, data).describe()}")
             return self._assemble(kind_name, kind, [(view, index, False, data)])
         raise KeyError(f"explorer {explorer_id} trajectory {trajectory} item {index} of kind {kind_name!r} is not in the memory")
 
@@ -180,13 +188,13 @@ class MemorySampler:
             views = self.committed_views()
             items = uniform_items(rng, kind, views, draws - len(accepted), self._n)
             if items:
-                accepted += self._read_checked(kind, items)
+                accepted += self._read_checked(kind_name, items)[0]
                 if len(accepted) == draws:
                     return accepted
             if time.monotonic() > deadline:
                 raise SampleTimeout(
                     f"kind {kind_name!r}: {len(accepted)} of {draws} items within the time bound "
-                    f"({len(views)} slots with committed steps)"
+                    f"({len(views)} slots with committed steps, {len(self.refused.items)} items refused as damaged)"
                 )
             if not items:
                 time.sleep(self.poll_interval_s)
@@ -199,8 +207,9 @@ class MemorySampler:
             return []
         kind = self.kinds[kind_name]
         accepted: dict[int, tuple[SlotView, int, bool, dict]] = {}
+        refused: set[int] = set()  # explorers whose newest item is damaged: none of theirs in this batch
         while True:
-            items = newest_items(kind, self.committed_views(), self._n, skip=frozenset(accepted))
+            items = newest_items(kind, self.committed_views(), self._n, skip=frozenset(accepted) | refused)
             to_read = []
             for view, index, newest in items:
                 with self._lock:
@@ -209,31 +218,51 @@ class MemorySampler:
                     accepted[view.explorer_id] = (view, index, newest, known[1])
                 else:
                     to_read.append((view, index, newest))
-            read = self._read_checked(kind, to_read)
+            read, damaged = self._read_checked(kind_name, to_read)
             for view, index, newest, data in read:
                 with self._lock:
                     self._newest_read[(kind_name, view.explorer_id)] = ((view.slot, view.generation, index), data)
                 accepted[view.explorer_id] = (view, index, newest, data)
-            if len(read) == len(to_read):
+            refused.update(view.explorer_id for view, _, _ in damaged)
+            if len(read) + len(damaged) == len(to_read):
                 return [accepted[e] for e in sorted(accepted)]
             if time.monotonic() > deadline:
                 raise SampleTimeout(f"kind {kind_name!r}: the newest items were overwritten while read "
                                     f"until the time bound")
 
-    def _read_checked(self, kind: SamplingKind, items: list[tuple[SlotView, int, bool]]) -> list[tuple]:
-        """(view, index, newest, data) of the items whose slot still has the generation it was
-        drawn with once read (seqlock); the others are counted in discarded_reads."""
+    def _read_checked(self, kind_name: str, items: list[tuple[SlotView, int, bool]]) -> tuple[list, list]:
+        """(accepted, refused): (view, index, newest, data) of the items whose slot still has
+        the generation it was drawn with once read (seqlock; the others are counted in
+        discarded_reads), and the items refused as damaged (their slot unchanged, so the
+        damage is the trajectory's own; one refused before is refused without a read)."""
+        refused = [it for it in items if self.refused.known(RefusedItems.key(kind_name, it[0], it[1]))]
+        items = [it for it in items if it not in refused]
         if not items:
-            return []
-        read = [(v, i, nw, d) for (v, i, nw), d in zip(items, self._read_items(kind, items))]
+            return [], refused
+        read = [(v, i, nw, d) for (v, i, nw), d in zip(items, self._read_items(self.kinds[kind_name], items))]
         fresh = {e: self._read_commit_table(e) for e in {v.explorer_id for v, *_ in read}}
         accepted = []
         for view, index, newest, data in read:
-            if fresh[view.explorer_id][view.slot, layout.GENERATION] == view.generation:
-                accepted.append((view, index, newest, data))
-            else:
+            if fresh[view.explorer_id][view.slot, layout.GENERATION] != view.generation:
                 self.discarded_reads += 1
-        return accepted
+            elif isinstance(data, ItemDamage):
+                self._refused(kind_name, view, index, data)
+                refused.append((view, index, newest))
+            else:
+                accepted.append((view, index, newest, data))
+        return accepted, refused
+
+    def _read_items(self, kind: SamplingKind, items: list[tuple[SlotView, int, bool]]) -> list[dict | ItemDamage]:
+        """Every read of item data goes through here (memory_store/item_reader.py)."""
+        return self._reader.read(kind, items)
+
+    def _refused(self, kind_name: str, view: SlotView, index: int, damage: ItemDamage) -> RefusedItem:
+        window = self.kinds[kind_name].mode == "window"
+        item = RefusedItem(kind_name, view.explorer_id, view.trajectory, view.slot, view.generation,
+                           frame_step(index, self._n) if window else index, index if window else -1,
+                           damage.array, damage.reason)
+        self.refused.refuse(RefusedItems.key(kind_name, view, index), item)
+        return item
 
     # ---- reading --------------------------------------------------------------------------
     def _validate_kinds(self) -> None:
@@ -269,103 +298,11 @@ class MemorySampler:
             if not sync(self.store.root.store.exists(f"{prefix}{path}/zarr.json")):
                 return None
             self._commit_arrays[explorer] = self.store.open_array(path)
-        return self._commit_arrays[explorer][...]
-
-    def _array(self, explorer: int, slot: int, name: str) -> zarr.Array:
-        key = (explorer, slot, name)
-        array = self._arrays.get(key)
-        if array is None:
-            path = f"{layout.explorer_name(explorer)}/{layout.slot_name(slot)}/{name}"
-            array = self._arrays[key] = self.store.open_array(path)
-        return array
-
-    def _read_items(self, kind: SamplingKind, items: list[tuple[SlotView, int, bool]]) -> list[dict]:
-        """The arrays of each item (plus '_step', '_frame', '_weights' ids), read in two concurrent
-        rounds: the step-table rows the items need, then all their data."""
-        schema, n = self.store.schema, self._n
-        steps = [index if kind.mode == "step" else frame_step(index, n) for _, index, _ in items]
-        # Arrays that give a step's own rows start where the previous step's rows ended.
-        own_rows = kind.mode == "step" and any(schema[a].kind == "append" and schema[a].own_rows for a in kind.arrays)
+        array = self._commit_arrays[explorer]
         try:
-            def row_key(view, st):
-                return ("steps", view.explorer_id, view.slot, view.generation, st) if st >= 0 else None
-
-            row_keys = [row_key(v, st) for (v, _, _), st in zip(items, steps)]
-            before_keys = [row_key(v, st - 1) if own_rows else None for (v, _, _), st in zip(items, steps)]
-            missing = {k: (self._array(k[1], k[2], layout.STEPS), k[4])
-                       for k in row_keys + before_keys if k and not self._cache_has(k)}
-            for key, value in zip(missing, _gather(list(missing.values()))):
-                self._cache_put(key, value)
-            step_rows = [self._cache_get(k) if k else None for k in row_keys]
-            before_rows = [self._cache_get(k) if k else None for k in before_keys]
-            out: list[dict] = []
-            # (item, array name or ("pack", pack), zarr array, selection, cache key)
-            plan: list[tuple[int, object, zarr.Array, object, tuple | None]] = []
-            for i, ((view, index, _), step, row, before) in enumerate(zip(items, steps, step_rows, before_rows)):
-                e, s = view.explorer_id, view.slot
-                data = {"_step": step, "_frame": index if kind.mode == "window" else -1,
-                        "_weights": view.begin_weights if row is None else int(row[layout.STEP_WEIGHTS])}
-                out.append(data)
-                packs_read: set[str] = set()
-                for name in kind.arrays:
-                    spec = schema[name]
-                    if spec.pack:
-                        if spec.pack in packs_read:
-                            continue
-                        packs_read.add(spec.pack)
-                        target, array = ("pack", spec.pack), self._array(e, s, layout.pack_name(spec.pack))
-                    else:
-                        target, array = name, self._array(e, s, name)
-                    if kind.mode == "window":
-                        rows = layout.frame_rows(self.store.settings, index - kind.previous, index + kind.following + 1)
-                        plan.append((i, target, array, rows, None))
-                    elif spec.kind == "step":
-                        plan.append((i, target, array, step, None))
-                    elif spec.kind == "frame":
-                        rows = layout.frame_rows(self.store.settings, step * n + 1, (step + 1) * n + 1)
-                        plan.append((i, target, array, rows, None))
-                    elif spec.kind == "slot":
-                        key = ("slot", e, s, view.generation, name)
-                        if self._cache_has(key):
-                            data[name] = self._cache_get(key)
-                        else:
-                            plan.append((i, target, array, Ellipsis, key))
-                    else:
-                        column = layout.append_end_column(schema, spec)
-                        begin = int(before[column]) if spec.own_rows and before is not None else 0
-                        plan.append((i, target, array, slice(begin, int(row[column])), None))
-            for (i, target, _, _, key), value in zip(plan, _gather([(a, sel) for _, _, a, sel, _ in plan])):
-                if isinstance(target, tuple):
-                    out[i].update({m: v for m, v in layout.unpack_rows(schema, target[1], value).items()
-                                   if m in kind.arrays})
-                    continue
-                out[i][target] = value
-                if key is not None:
-                    self._cache_put(key, value)
-        except MemoryStoreError:
-            raise
-        except Exception as err:
-            where = sorted({f"{layout.explorer_name(v.explorer_id)}/{layout.slot_name(v.slot)}" for v, _, _ in items})
-            raise MemoryStoreError(f"reading items of {where} failed: {err!r}") from err
-        return out
-
-    def _read_item(self, kind: SamplingKind, view: SlotView, index: int) -> dict:
-        return self._read_items(kind, [(view, index, False)])[0]
-
-    def _cache_has(self, key: tuple) -> bool:
-        with self._lock:
-            return key in self._cache
-
-    def _cache_get(self, key: tuple) -> np.ndarray:
-        with self._lock:
-            self._cache.move_to_end(key)
-            return self._cache[key]
-
-    def _cache_put(self, key: tuple, value: np.ndarray) -> None:
-        with self._lock:
-            self._cache[key] = value
-            while len(self._cache) > 4 * self._cache_slots:
-                self._cache.popitem(last=False)
+            return array[...]
+        except Exception as err:  # nothing of the explorer can be told apart then: stop, naming the file
+            raise self.store.unreadable(array, f"{layout.explorer_name(explorer)}/{layout.COMMIT}", err) from err
 
     def _assemble(self, kind_name: str, kind: SamplingKind, accepted: list) -> Batch:
         schema = self.store.schema
@@ -389,15 +326,6 @@ class MemorySampler:
             newest=col(lambda v, i, nw, d: nw, bool),
         )
         return Batch(kind=kind_name, arrays=arrays, ragged=ragged, ids=ids)
-
-
-def _gather(reads: list[tuple[zarr.Array, object]]) -> list[np.ndarray]:
-    """Read every (array, selection) concurrently: chunks decode in zarr's worker threads."""
-
-    async def gather():
-        return await asyncio.gather(*(array._async_array.getitem(selection) for array, selection in reads))
-
-    return list(sync(gather())) if reads else []
 
 
 class _Prefetcher:

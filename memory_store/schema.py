@@ -37,7 +37,9 @@ SHUFFLES = ("noshuffle", "shuffle", "bitshuffle")
 PREDICTORS = ("none", "delta", "bitdelta", "bitdelta_rows", "greendelta")
 # Bumped whenever the on-disk layout written by this package changes meaning.
 # 2: frames chunked per step (frame f at row f + n - 1), packs.
-LAYOUT_VERSION = 2
+# 3: every chunk ends with a crc32c checksum, and every chunk written is stored, an all-zero
+#    one too, so that a chunk missing under a committed row is damage, not zeros.
+LAYOUT_VERSION = 3
 
 
 def _name_ok(name: str) -> bool:

@@ -14,6 +14,7 @@ from zarr.storage import LocalStore
 
 from memory_store import layout
 from memory_store.errors import DamagedStoreError, NotAStoreError, StoreMismatchError
+from memory_store.integrity import StrictChunkStore, damage_reason
 from memory_store.schema import (
     LAYOUT_VERSION,
     Schema,
@@ -54,6 +55,9 @@ class MemoryStore:
         self.root = root
         self.schema = schema
         self.settings = settings
+        # Reads go through it: a chunk missing under committed rows raises instead of
+        # reading as zeros (memory_store/integrity.py).
+        self._strict = StrictChunkStore(root.store)
 
     # ---- creation and opening -------------------------------------------------------------
     @classmethod
@@ -146,18 +150,39 @@ class MemoryStore:
         return f"{path}/" if path else ""
 
     def open_array(self, path: str, mode: str = "r") -> zarr.Array:
-        """Open the array at path (relative to the root) with a clear error if it is missing or damaged."""
+        """Open the array at path (relative to the root) with a clear error if it is missing or
+        damaged. Opened for reading ("r"), a chunk missing from the store raises
+        MissingChunkError when read, where zarr would return the fill value."""
+        store = self._strict if mode == "r" else self.root.store
         try:
             with layout.quiet_numcodecs():
-                return zarr.open_array(self.root.store, path=f"{self._prefix}{path}", mode=mode, zarr_format=3)
+                return zarr.open_array(store, path=f"{self._prefix}{path}", mode=mode, zarr_format=3)
         except Exception as err:
             raise DamagedStoreError(f"memory store at {_describe(self.url)}: array {path} cannot be opened ({err!r})") from err
+
+    def location(self, path: str) -> str:
+        """Where the object at path (relative to the root) lies: a file for a local store."""
+        if isinstance(self.root.store, LocalStore):
+            return str(Path(self.root.store.root) / f"{self._prefix}{path}")
+        return f"{_describe(self.url)}/{self._prefix}{path}"
+
+    def unreadable(self, array: zarr.Array, array_path: str, error: BaseException) -> DamagedStoreError:
+        """The error for `array` (at array_path), read whole and one chunk (the commit table),
+        whose chunk cannot be read: names the chunk's file and what is wrong with it."""
+        key = array.metadata.encode_chunk_key((0,) * array.ndim)
+        return DamagedStoreError(
+            f"memory store at {_describe(self.url)} is damaged: {array_path} cannot be read: "
+            f"{damage_reason(error, key)} (file {self.location(f'{array_path}/{key}')})")
 
     def read_commit_table(self, explorer_id: int) -> np.ndarray:
         """(K + 1, 5) int64: the commit markers of one explorer's K slots (never-used slots have
         trajectory -1), then its totals row (see layout)."""
         path = f"{layout.explorer_name(explorer_id)}/{layout.COMMIT}"
-        table = self.open_array(path)[...]
+        array = self.open_array(path)
+        try:
+            table = array[...]
+        except Exception as err:
+            raise self.unreadable(array, path, err) from err
         if table.shape != (self.settings.slots_per_explorer + 1, layout.COMMIT_COLUMNS):
             raise DamagedStoreError(f"memory store at {_describe(self.url)}: {path} has shape {table.shape}")
         return table

@@ -75,7 +75,7 @@ class MemoryWriter:
         self.settings = store.settings
         self._group_name = layout.explorer_name(self.explorer_id)
         self._group = self._open_or_create_group()
-        self._commit_array = self._group[layout.COMMIT]
+        self._commit_array = self._group[layout.COMMIT].with_config(layout.ARRAY_CONFIG)
         self._table = self._read_table()
         self._arrays: dict[str, zarr.Array] = {}
         self._slot: int | None = None
@@ -304,7 +304,8 @@ class MemoryWriter:
         if self._group_name not in set(root.group_keys()):
             group = root.create_group(self._group_name, attributes={"explorer_id": self.explorer_id})
             group.create_array(
-                layout.COMMIT, data=layout.empty_commit_table(K), chunks=(K + 1, layout.COMMIT_COLUMNS), compressors=None,
+                layout.COMMIT, data=layout.empty_commit_table(K), chunks=(K + 1, layout.COMMIT_COLUMNS),
+                compressors=layout.checksum(), config=layout.ARRAY_CONFIG,
             )
             return group
         try:
@@ -321,7 +322,7 @@ class MemoryWriter:
         try:
             table = np.array(self._commit_array[...], dtype=np.int64)
         except Exception as err:
-            raise DamagedStoreError(f"memory store at {self.store.url}: {self._group_name}/{layout.COMMIT} cannot be read ({err!r})") from err
+            raise self.store.unreadable(self._commit_array, f"{self._group_name}/{layout.COMMIT}", err) from err
         if table.shape != (self.settings.slots_per_explorer + 1, layout.COMMIT_COLUMNS):
             raise DamagedStoreError(
                 f"memory store at {self.store.url}: {self._group_name}/{layout.COMMIT} has shape {table.shape}, "
@@ -391,11 +392,12 @@ class MemoryWriter:
             try:
                 array = group[array_name]
                 if array.shape == shape and array.chunks == chunks and array.dtype == dtype:
-                    return array
+                    return array.with_config(layout.ARRAY_CONFIG)
             except Exception:
                 pass  # damaged metadata: remade below, the slot was invalidated already
-        filters, compressors = layout.zarr_codecs(spec, layout.stored_typesize(spec)) if spec is not None else ([], None)
+        filters, compressors = (layout.zarr_codecs(spec, layout.stored_typesize(spec)) if spec is not None
+                                else ([], layout.checksum()))
         return group.create_array(
             array_name, shape=shape, chunks=chunks, dtype=dtype, filters=filters or None,
-            compressors=compressors or None, fill_value=0, overwrite=True,
+            compressors=compressors, fill_value=0, overwrite=True, config=layout.ARRAY_CONFIG,
         )

@@ -107,18 +107,19 @@ def test_check_reports_a_truncated_chunk(path, capsys):
     chunk = _chunk(path, "rgb", 3, 0, 0, 0)
     chunk.write_bytes(chunk.read_bytes()[:7])
     report = check(path)
-    assert len(report.problems) == 1 and "slot_00/rgb: committed chunks do not decode" in report.problems[0]
+    assert len(report.problems) == 1 and "slot_00/rgb step 2 (frames 5..6): chunk c/3/0/0/0 fails" in report.problems[0]
     assert check_main([str(path)]) == 1
 
 
 def test_check_reports_impossible_markers_and_missing_arrays(path):
-    table_file = path / "explorer_000" / "_commit" / "c" / "0" / "0"
-    table = np.frombuffer(table_file.read_bytes(), dtype="<i8").reshape(4, 5).copy()
+    # Written through zarr: the table's chunk carries a checksum, so bytes written by hand
+    # would be reported as damage instead of the markers.
+    commit = zarr.open_array(str(path / "explorer_000" / "_commit"), mode="r+")
+    table = commit[...]
     table[1, 2] = 99  # more committed steps than a trajectory has
-    table_file.write_bytes(table.tobytes())
-    (path / "explorer_000" / "slot_00" / "history" / "zarr.json").unlink()
     table[3, 0] = 4  # totals: fewer steps committed than the slots hold
-    table_file.write_bytes(table.tobytes())
+    commit[...] = table
+    (path / "explorer_000" / "slot_00" / "history" / "zarr.json").unlink()
     problems = check(path).problems
     assert any("totals say 4 steps committed, the slots hold" in p for p in problems)
     assert any("slot_01: committed_steps 99 outside 0..5" in p for p in problems)

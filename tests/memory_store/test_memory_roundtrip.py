@@ -6,6 +6,7 @@ import pytest
 from memory_store import (
     MemorySampler, MemoryStore, MemoryWriter, RecordError, SamplingKind, WriterStateError, read_frames,
 )
+from memory_store.integrity import MissingChunkError
 from tests.memory_store import memory_tiny as tiny
 
 KINDS = {
@@ -67,7 +68,6 @@ def test_bad_record_writes_nothing(store):
     writer = MemoryWriter(store, 0)
     trajectory = tiny.begin(writer)
     writer.write_step(tiny.step_record(0, trajectory, 0))
-    before = read_frames(store, 0, 0, "rgb", 3, 5).copy()
     good = tiny.step_record(0, trajectory, 1)
     cases = [
         ({"row": {**good.row, "occ_index": good.row["occ_index"][:5]}}, "occ_index.*shape"),
@@ -82,7 +82,8 @@ def test_bad_record_writes_nothing(store):
         with pytest.raises(RecordError, match=message):
             writer.write_step(type(good)(**changed))
         assert writer.committed_steps == 1
-        assert np.array_equal(read_frames(store, 0, 0, "rgb", 3, 5), before)
+        with pytest.raises(MissingChunkError):  # step 1's frames: no chunk written at all
+            read_frames(store, 0, 0, "rgb", 3, 5)
     with pytest.raises(WriterStateError, match="expects"):
         writer.write_step(tiny.step_record(0, trajectory, 2))
     writer.write_step(good)

@@ -158,6 +158,7 @@ def test_a_store_of_the_previous_schema_is_refused_with_what_differs(tmp_path):
 
     from memory_store import StoreMismatchError
     from memory_store import layout
+    from memory_store.schema import LAYOUT_VERSION
     from workers.step_record import SCHEMA_VERSION
 
     models = models_config()
@@ -174,4 +175,4 @@ def test_a_store_of_the_previous_schema_is_refused_with_what_differs(tmp_path):
     message = str(refused.value)
     assert f"schema.version: store has {SCHEMA_VERSION - 1}, run has {SCHEMA_VERSION}" in message
     assert "schema.arrays.query_history: missing in the store" in message
-    assert "layout_version: store has 1, this code writes 2" in message
+    assert f"layout_version: store has 1, this code writes {LAYOUT_VERSION}" in message
