@@ -7,6 +7,7 @@ and returns a differentiable scalar. Pure functions of (networks, batch, setting
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -215,7 +216,7 @@ def newest_occupancy_targets(store, batch: Batch) -> np.ndarray:
     committed step of their trajectory (paper: stored points' values are updated as the
     camera sees more); an item whose slot was reused meanwhile, or whose query was never
     carved, keeps the target stored with its step."""
-    from memory_store import layout
+    from memory_store import DamagedStoreError, layout
     from memory_store.reading import read_step_array
 
     targets = np.array(batch.arrays["query_occupancy"], dtype=np.uint8, copy=True)
@@ -226,7 +227,14 @@ def newest_occupancy_targets(store, batch: Batch) -> np.ndarray:
         committed = int(table[slot, layout.COMMITTED])
         if int(table[slot, layout.GENERATION]) != int(ids.generation[i]) or committed <= int(ids.step[i]) + 1:
             continue
-        carving = read_step_array(store, explorer, slot, "proxy_carving", committed - 1)
+        try:
+            carving = read_step_array(store, explorer, slot, "proxy_carving", committed - 1)
+        except DamagedStoreError as error:
+            # The targets stored with the item's own step were read and verified with it; a
+            # damaged newer carving row only stops them from being updated.
+            _warn_once(("carving", explorer, slot, int(ids.generation[i]), committed - 1),
+                       f"occupancy targets of explorer {explorer} slot {slot} not updated: {error}")
+            continue
         if int(store.read_commit_table(explorer)[slot, layout.GENERATION]) != int(ids.generation[i]):
             continue                                   # reused while reading (seqlock)
         count = int(batch.arrays["query_count"][i][0])
@@ -234,6 +242,15 @@ def newest_occupancy_targets(store, batch: Batch) -> np.ndarray:
         state = carving[index]
         targets[i, :count] = np.where(state == 0, targets[i, :count], (state == 2).astype(np.uint8))
     return targets
+
+
+_warned: set[tuple] = set()
+
+
+def _warn_once(key: tuple, message: str) -> None:
+    if key not in _warned:
+        _warned.add(key)
+        logging.getLogger(__name__).warning(message)
 
 
 def with_arrays(batch: Batch, **arrays) -> Batch:

@@ -277,6 +277,8 @@ class LearnerService:
             "cpu_s": time.process_time() - self.cpu_at_start,
             "caught_up": self.caught_up, "restored": self.restored, "error": self.error,
             "pid": os.getpid(),
+            # Items the sampler refused because a chunk was missing or damaged (each logged once).
+            "memory_refused": learner.sampler.refused.summary(),
         }
 
     def weights(self) -> tuple[int, dict]:

@@ -1,0 +1,82 @@
+"""A damaged memory in a run: task=replay refuses a memory whose commit table is truncated
+before Ray starts, naming the file; the learner replays around damaged items, never on them,
+and reports them in its summary (no Ray: the explorer and learner services run in this
+process)."""
+
+import csv
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from launch import EXIT_BAD_CONFIG, _plain, dispatch
+from launch_train import open_memory, plan_of
+
+from system_config import compose_config
+
+
+def plan_for(run_dir, *overrides, task="train"):
+    cfg = compose_config("preset=tiny", f"run_dir={run_dir}", *overrides)
+    return plan_of(_plain(cfg), run_dir, False, task), _plain(cfg)
+
+
+def test_replay_of_a_memory_with_a_truncated_commit_table_stops_before_ray_naming_the_file(tmp_path, capsys):
+    import ray
+
+    from memory_store import MemoryWriter
+
+    plan, _ = plan_for(tmp_path / "flown")
+    MemoryWriter(open_memory(plan, "train"), 0).close()     # explorer 0's commit table, nothing flown
+    table = Path(plan.memory_url) / "explorer_000" / "_commit" / "c" / "0" / "0"
+    table.write_bytes(table.read_bytes()[:40])
+    cfg = compose_config("preset=tiny", "task=replay", f"memory.url={plan.memory_url}",
+                         f"run_dir={tmp_path / 'replay'}")
+    assert dispatch(cfg) == EXIT_BAD_CONFIG
+    err = capsys.readouterr().err
+    assert str(table) in err and "checksum" in err and "Traceback" not in err
+    assert not ray.is_initialized()
+
+
+class LocalLink:
+    """The learner as an explorer sees it, without Ray: always ready, version 0."""
+
+    def __init__(self, models):
+        from workers.networks import Networks
+
+        self.weights_dicts = Networks.fresh(models, 0).state_dicts()
+
+    def status(self):
+        return {"version": 0, "may_insert": True}
+
+    def weights(self):
+        return 0, self.weights_dicts
+
+
+def test_the_learner_replays_around_a_damaged_step_and_reports_it(tmp_path):
+    from learner.service import LearnerService
+    from workers.service import ExplorerService
+
+    # Perfect depth: no depth replay, so every update reads the step pack (the damaged chunk).
+    plan, plain = plan_for(tmp_path, "track=perfect_depth", "explorer.steps=2")
+    (tmp_path / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
+    open_memory(plan, "train")
+    service = ExplorerService(plan.explorer, 0, LocalLink(plan.explorer.models))
+    assert len(service.run(1)) == 1
+    service.close()
+    (Path(plan.memory_url) / "explorer_000" / "slot_00" / "_pack_step" / "c" / "1" / "0").unlink()  # step 1's row
+    learner = LearnerService(replace(plan.learner, stop_when_caught_up=True))
+    learner.start()
+    deadline = time.monotonic() + 300
+    while not learner.status()["caught_up"] and time.monotonic() < deadline:
+        time.sleep(0.2)
+    summary = learner.stop()
+    assert summary["error"] is None
+    assert summary["updates"] == {"depth": 0, "occupancy": 2, "coverage": 2}
+    with open(tmp_path / "metrics" / "replay.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 and {r["step"] for r in rows} == {"0"}       # every update trained on step 0 only
+    refused = summary["memory_refused"]
+    assert refused["items"] == 2 and refused["refusals"] >= 2           # step 1 as occupancy and as coverage item
+    assert all("explorer 0 trajectory 0 step 1 " in line and "_pack_step" in line and "is missing" in line
+               for line in refused["named"])
