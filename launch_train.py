@@ -274,9 +274,7 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
     if owned and plan.ray_address:
         ray.init(address=plan.ray_address, include_dashboard=False)
     elif owned:
-        # Ray's own metrics are not used here; collecting them costs its agents CPU beside the explorers.
-        ray.init(num_cpus=plan.ray_cpus or os.cpu_count(), include_dashboard=False,
-                 _system_config={"enable_metrics_collection": False})
+        start_local_ray(plan.ray_cpus or os.cpu_count())
     try:
         from launch_supervisor import Supervisor
 
@@ -285,6 +283,38 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
         if owned:
             ray.shutdown()
     return _finish(summary, plan, store, inserted_before)
+
+
+LOOPBACK = "127.0.0.1"
+
+
+def start_local_ray(num_cpus: int) -> None:
+    """Start the run's own Ray on this machine (ray.address null), every server of it bound to
+    the loopback interface: the GCS, the raylet (node and object managers), the driver's and
+    the workers' core workers, the dashboard and runtime-env agents. Another host reaches none
+    of them; a cluster is joined with ray.address (docs/system.md, Safety and failure)."""
+    import ray
+    from ray._private import ray_constants
+
+    # Ray binds its servers to the node's address, but replaces a loopback address given as
+    # the node's with the machine's outward one unless it holds that no cluster can form (its
+    # switch for Windows and macOS, read at import into ENABLE_RAY_CLUSTER). Set for this
+    # start only: once started, Ray takes the node's address from the node.
+    switch = ray_constants.ENABLE_RAY_CLUSTER
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        # "local": a new Ray of the run's own, never one that RAY_ADDRESS or a `ray start`
+        # on this machine points at. Ray's own metrics are not used here; collecting them
+        # costs its agents CPU beside the explorers.
+        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, dashboard_host=LOOPBACK,
+                 _node_ip_address=LOOPBACK, _system_config={"enable_metrics_collection": False})
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = switch
+    node = ray.util.get_node_ip_address()
+    if node != LOOPBACK:  # a Ray that resolves addresses otherwise: refuse rather than listen outward
+        ray.shutdown()
+        raise RuntimeError(f"the run's local Ray started on {node}, not on the loopback interface {LOOPBACK}; "
+                           f"this Ray version ({ray.__version__}) needs another way to keep it local")
 
 
 def track_line(plan: SystemPlan, plain: dict) -> str:

@@ -7,6 +7,8 @@ import pytest
 def ray_session():
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False)
+    from launch_train import start_local_ray
+
+    start_local_ray(2)  # as a run starts its own: on the loopback interface only
     yield
     ray.shutdown()
