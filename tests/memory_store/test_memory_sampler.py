@@ -217,3 +217,16 @@ def test_a_newest_item_overwritten_while_read_is_read_again_once(tmp_path):
         assert int(batch.ids.trajectory[i]) == 0 and int(batch.ids.generation[i]) == 1
         assert np.array_equal(batch.arrays["occ_index"][i],
                               tiny.step_record(0, 0, int(batch.ids.step[i])).row["occ_index"])
+
+
+@pytest.mark.parametrize("kind", ["step", "window"])
+def test_a_batch_larger_than_the_cache_reads_every_item(store, kind):
+    """A training run died with KeyError('steps', ...): the step-table rows a batch needs were
+    put in the shared cache, then read back from it after other puts had evicted them. With a
+    cache of 4 entries and batches of 16 items, each batch evicts its own rows."""
+    sampler = MemorySampler(store, KINDS, seed=5, prefetch_depth=0, cache_slots=1, with_newest=False)
+    for _ in range(5):
+        batch = sampler.sample(kind, 16)
+        assert batch.size == 16
+        values = batch.arrays["pose" if kind == "window" else "occ_index"]
+        assert len(values) == 16
