@@ -41,7 +41,27 @@ def check_scene_files(scenes_config) -> None:
             raise ConfigError("scene.files", f"scene {scene.name!r}: file not found: {scene.path}")
 
 
-def evaluate_task(cfg: DictConfig) -> None:
+def check_scenes(scenes_config, stream=sys.stdout) -> None:
+    """Every scene built once before a training run starts Ray (as task=evaluate loads them all
+    before it flies): a mesh file that cannot be read, or scene settings that leave no usable
+    pose, stop the run here with the scene named, not inside an explorer after Ray and the
+    learner have started and left a memory and a checkpoint behind. One scene at a time, each
+    dropped after its check (the explorers build their own)."""
+    from scenes.mesh import MeshError
+    from scenes.scene import build_scene, scene_mesh_for
+
+    check_scene_files(scenes_config)
+    print(f"checking {len(scenes_config.scenes)} scene(s) before Ray starts", file=stream, flush=True)
+    for scene in scenes_config.scenes:
+        try:
+            build_scene(scene_mesh_for(scene), scene, scenes_config.camera, scene.name)
+        except (MeshError, ConfigError):
+            raise
+        except ValueError as error:          # no usable pose: the scene's settings
+            raise ConfigError("scene.settings", str(error)) from error
+
+
+def evaluate_task(cfg: DictConfig, overrides=None) -> None:
     from evaluation.config import EvaluationConfig
     from scenes.config import ScenesConfig
 
@@ -50,6 +70,11 @@ def evaluate_task(cfg: DictConfig) -> None:
     scenes_config = ScenesConfig.from_cfg(plain)
     check_scene_files(scenes_config)
     run_dir = run_dir_of(cfg)
+    saved = run_dir / "config.yaml"
+    other = OmegaConf.load(saved).get("task_name") if saved.is_file() else None
+    if other not in (None, "evaluate"):
+        raise ConfigError("run_dir", f"{run_dir} holds a task={other} run; an evaluation would overwrite its "
+                                     f"config.yaml: use another run_dir")
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
@@ -63,23 +88,33 @@ def evaluate_task(cfg: DictConfig) -> None:
 LAST_OBJECTIVE: dict = {}
 
 
-def train_task(cfg: DictConfig) -> None:
+def _stop_status(summary: dict) -> int:
+    from launch_signals import EXIT_TERMINATED
+
+    return EXIT_TERMINATED if summary.get("reason") == "terminated" else 0
+
+
+def train_task(cfg: DictConfig, overrides=None) -> int:
     from launch_train import train_task as run
 
-    LAST_OBJECTIVE["value"] = run(cfg).get("objective")
+    summary = run(cfg, overrides)
+    LAST_OBJECTIVE["value"] = summary.get("objective")
+    return _stop_status(summary)
 
 
-def replay_task(cfg: DictConfig) -> None:
+def replay_task(cfg: DictConfig, overrides=None) -> int:
     from launch_train import replay_task as run
 
-    run(cfg)
+    return _stop_status(run(cfg, overrides))
 
 
 TASKS = {"evaluate": evaluate_task, "train": train_task, "replay": replay_task}
 
 
-def dispatch(cfg: DictConfig) -> int:
-    """Run the configured task; returns the process exit status."""
+def dispatch(cfg: DictConfig, overrides: list[str] | None = None) -> int:
+    """Run the configured task; returns the process exit status. overrides: the command line's
+    (read from Hydra when it launched this job); a resume compares them with the run's."""
+    from launch_run_folder import command_overrides
     from scenes.mesh import MeshError
 
     task_name = cfg.get("task_name")
@@ -88,14 +123,13 @@ def dispatch(cfg: DictConfig) -> int:
               f"(available: {sorted(TASKS)})", file=sys.stderr)
         return EXIT_BAD_CONFIG
     try:
-        TASKS[task_name](cfg)
+        return TASKS[task_name](cfg, overrides if overrides is not None else command_overrides()) or 0
     except ConfigError as error:
         print(f"invalid configuration: {error}", file=sys.stderr)
         return EXIT_BAD_CONFIG
     except MeshError as error:
         print(f"invalid scene input: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    return 0
 
 
 def expand_aliases(argv: list[str]) -> list[str]:
@@ -111,6 +145,43 @@ def expand_aliases(argv: list[str]) -> list[str]:
     return expanded
 
 
+def command_line_error(argv: list[str]) -> str | None:
+    """Hydra's refusal of an override (an unknown key, an unknown group option, bad syntax), or
+    None. Hydra itself reports those with exit status 1 once it runs; composing the overrides
+    first gives them exit status 2, as every other configuration error. Each value of a sweep
+    (`-m a=1,2`) is composed; `hydra` settings and Hydra's own flags are left to Hydra."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    if any(arg.startswith("-") and arg not in ("-m", "--multirun") for arg in argv):
+        return None
+    lines = [arg for arg in argv if not arg.startswith("-")]
+    try:
+        parsed = [o for o in OverridesParser.create().parse_overrides(lines)
+                  if not o.key_or_group.startswith("hydra")]
+        choices = []
+        for override in parsed:
+            if not override.is_sweep_override():
+                choices.append([override.input_line])
+                continue
+            try:
+                values = list(override.sweep_string_iterator())
+            except Exception:                  # an interval (a sweeper's search space): any number
+                values = ["null"]
+            choices.append([f"{override.get_key_element()}={value}" for value in values])
+        first = [options[0] for options in choices]
+        variants = [first] + [first[:i] + [option] + first[i + 1:]
+                              for i, options in enumerate(choices) for option in options[1:]]
+        with initialize_config_dir(config_dir=str(Path(__file__).resolve().parent / "conf"), version_base=None):
+            for variant in variants:
+                compose("config", overrides=variant)
+    except (HydraException, OmegaConfBaseException) as error:
+        return str(error)
+    return None
+
+
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig):
     LAST_OBJECTIVE.clear()
@@ -122,4 +193,8 @@ def main(cfg: DictConfig):
 
 if __name__ == "__main__":
     sys.argv[1:] = expand_aliases(sys.argv[1:])
+    refused = command_line_error(sys.argv[1:])
+    if refused:
+        print(f"invalid configuration: {refused}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_CONFIG)
     main()

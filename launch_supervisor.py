@@ -2,8 +2,9 @@
 
 Faults: an explorer whose process dies is restarted by Ray (max_restarts) and given its
 remaining trajectories again; a learner that dies comes back from its last checkpoint and is
-started again; Ctrl-C (or the minutes budget) asks every explorer to stop after its current
-step and the learner to write its final checkpoint. Pending calls are bounded with ray.wait.
+started again; Ctrl-C, SIGTERM (launch_signals) or the minutes budget asks every explorer to
+stop after its current step and the learner to write its final checkpoint. Pending calls are
+bounded with ray.wait.
 """
 
 from __future__ import annotations
@@ -19,12 +20,12 @@ import ray
 from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError
 
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
+from launch_display import Display, MemorySize
+from launch_signals import sigterm_stops
 
 # The learning diagnostics (ground truth, logged, never trained on) close each row.
 TRAJECTORY_FIELDS = ("explorer", "trajectory", "scene", "start_pose", "steps", "seconds", "steps_per_s",
                      "wait_s", "weights_versions", "auc", "final_coverage") + DIAGNOSTIC_KEYS
-# The live display's short names of the diagnostics.
-DIAGNOSTIC_COLUMNS = ("abs rel", "d<1.25", "occ AUROC", "occ acc", "gain rho")
 RUN_STATE = "run_state.json"
 RUN_STATE_FORMAT = "macarons-run-state/1"
 
@@ -125,8 +126,11 @@ def remaining_trajectories(budget_per_explorer: int | None, workers: int, finish
 
 
 class Supervisor:
-    def __init__(self, plan, task: str):
-        self.plan, self.task = plan, task
+    """processes: the run's launch_processes.ProcessRecord when it started its own Ray (None:
+    a Ray it joined), refreshed whenever a new actor process appears."""
+
+    def __init__(self, plan, task: str, processes=None):
+        self.plan, self.task, self.processes = plan, task, processes
         self.trajectories: dict[tuple[int, int], dict] = {}
         self.progress: dict[int, dict] = {}
         self.status: dict = {}
@@ -155,21 +159,44 @@ class Supervisor:
 
     # ---- the loop ---------------------------------------------------------------------------
     def run(self) -> dict:
+        """Start the actors, watch them until the budget, Ctrl-C or SIGTERM, stop them cleanly
+        (final checkpoint); returns the summary."""
         from learner.actor import remote_learner
-        from workers.actor import remote_explorer
 
         began = time.monotonic()
+        with sigterm_stops() as signals:
+            # Constructor arguments held here for the whole run, so restarts can re-read them.
+            self._specs = (ray.put(self.plan.learner), ray.put(self.plan.explorer))
+            learner = remote_learner(self._specs[0])
+            explorers, runs = {}, {}
+            try:
+                self._start(learner, explorers, runs)
+                reason = self._watch(learner, explorers, runs, began)
+            except KeyboardInterrupt:         # Ctrl-C, or SIGTERM (launch_signals.Terminated)
+                reason = "terminated" if signals.terminated else "interrupted"
+            signals.stopping()
+            self._stop(explorers, runs)
+            if reason == "budget":
+                self._drain(learner)
+            learner_summary = self._stop_learner(learner)
+        self._csv_file.close()
+        if self._board is not None:
+            self._board.close()
+        memory = self.memory_size.get(now=float("inf"))       # fresh at the end
+        return {"reason": reason, "seconds": time.monotonic() - began, "task": self.task, "memory": memory,
+                "finished_trajectories": {str(k): v for k, v in sorted(self.finished.items())},
+                "learner": learner_summary, "explorers": self.progress, "restarts": self.restarts,
+                "trajectories": [self.trajectories[k] for k in sorted(self.trajectories)]}
+
+    def _start(self, learner, explorers: dict, runs: dict) -> None:
+        from workers.actor import remote_explorer
+
         plan = self.plan
-        # Constructor arguments held here for the whole run, so restarts can re-read them.
-        self._specs = (ray.put(plan.learner), ray.put(plan.explorer))
-        learner = remote_learner(self._specs[0])
         ray.get(learner.start.remote())
         # Process ids from the start, so that a process dying before the first poll still
         # counts as a restart (restarts are counted as process ids seen, see _poll).
-        self._pids["learner"] = {ray.get(learner.pid.remote())}
-        explorers, runs = {}, {}
-        per_explorer = plan.budget.trajectories
-        remaining = remaining_trajectories(per_explorer, plan.workers, self.finished_before)
+        self._saw("learner", ray.get(learner.pid.remote()))
+        remaining = remaining_trajectories(plan.budget.trajectories, plan.workers, self.finished_before)
         for i in range(plan.workers if self.task == "train" else 0):
             explorers[i] = remote_explorer(self._specs[1], i, learner)
         # Every explorer builds its first scene, then all start flying at once (a build beside
@@ -179,44 +206,39 @@ class Supervisor:
         ready, _ = ray.wait(list(prepared), num_returns=len(prepared), timeout=600)
         for ref in ready:
             try:
-                self._pids.setdefault(prepared[ref], set()).add(ray.get(ref)["pid"])
+                self._saw(prepared[ref], ray.get(ref)["pid"])
             except RayActorError:
                 pass                   # died already: Ray restarts it, run() below waits for that
         for i in flying:
             runs[i] = explorers[i].run.remote(remaining[i])
-        reason = "budget"
-        display = _Display(plan.progress and sys.stdout.isatty())
-        try:
-            with display:
-                while True:
-                    self._watch_runs(explorers, runs, per_explorer)
-                    self._poll(learner, explorers)
-                    display.update(self.progress, self.status, self.trajectories,
-                                   self.memory_size.get() if display.enabled else None)
-                    if self.status.get("error"):
-                        raise RuntimeError(f"the learner failed: {self.status['error']}")
-                    if self.task == "train" and not runs:
-                        break
-                    if self.task == "replay" and self.status.get("caught_up"):
-                        reason = "memory replayed"
-                        break
-                    if plan.budget.minutes is not None and time.monotonic() - began > 60 * plan.budget.minutes:
-                        reason = "minutes budget"
-                        break
-        except KeyboardInterrupt:
-            reason = "interrupted"
-        self._stop(explorers, runs)
-        if reason == "budget":
-            self._drain(learner)
-        learner_summary = self._stop_learner(learner)
-        self._csv_file.close()
-        if self._board is not None:
-            self._board.close()
-        memory = self.memory_size.get(now=float("inf"))       # fresh at the end
-        return {"reason": reason, "seconds": time.monotonic() - began, "task": self.task, "memory": memory,
-                "finished_trajectories": {str(k): v for k, v in sorted(self.finished.items())},
-                "learner": learner_summary, "explorers": self.progress, "restarts": self.restarts,
-                "trajectories": [self.trajectories[k] for k in sorted(self.trajectories)]}
+
+    def _watch(self, learner, explorers: dict, runs: dict, began: float) -> str:
+        """Poll until the run ends by itself; returns the reason."""
+        plan = self.plan
+        display = Display(plan.progress and sys.stdout.isatty())
+        with display:
+            while True:
+                self._watch_runs(explorers, runs, plan.budget.trajectories)
+                self._poll(learner, explorers)
+                display.update(self.progress, self.status, self.trajectories,
+                               self.memory_size.get() if display.enabled else None)
+                if self.status.get("error"):
+                    raise RuntimeError(f"the learner failed: {self.status['error']}")
+                if self.task == "train" and not runs:
+                    return "budget"
+                if self.task == "replay" and self.status.get("caught_up"):
+                    return "memory replayed"
+                if plan.budget.minutes is not None and time.monotonic() - began > 60 * plan.budget.minutes:
+                    return "minutes budget"
+
+    def _saw(self, who, pid: int) -> None:
+        """A process id of the learner or an explorer; a new one (a start or a restart) goes into
+        the run's record of its Ray processes."""
+        pids = self._pids.setdefault(who, set())
+        if pid not in pids:
+            pids.add(pid)
+            if self.processes is not None:
+                self.processes.refresh()
 
     def _watch_runs(self, explorers, runs, per_explorer) -> None:
         if not runs:
@@ -256,7 +278,7 @@ class Supervisor:
             if ref in refs:
                 i = refs[ref]
                 self.progress[i] = value
-                self._pids.setdefault(i, set()).add(value["pid"])
+                self._saw(i, value["pid"])
                 self.restarts["explorers"][i] = len(self._pids[i]) - 1
             elif ref in refs_finished:
                 i, (pid, summaries) = refs_finished[ref], value
@@ -273,7 +295,7 @@ class Supervisor:
             except RayActorError:
                 self.status = {**self.status, "restarting": True}
                 return
-            self._pids.setdefault("learner", set()).add(self.status["pid"])
+            self._saw("learner", self.status["pid"])
             self.restarts["learner"] = len(self._pids["learner"]) - 1
             if not self.status.get("started"):
                 learner.start.remote()     # a restarted learner (restored from its checkpoint)
@@ -353,94 +375,3 @@ class Supervisor:
             except (RayActorError, GetTimeoutError):
                 time.sleep(1.0)
         return dict(self.status)
-
-
-class MemorySize:
-    """What the memory holds, for the live display: committed steps and kept trajectories (the
-    commit tables, one small read per explorer) re-read at most every counts_every_s; stored
-    bytes (a walk over the store's files) at most every bytes_every_s."""
-
-    def __init__(self, url: str, counts_every_s: float = 2.0, bytes_every_s: float = 30.0):
-        self.url, self.counts_every_s, self.bytes_every_s = url, counts_every_s, bytes_every_s
-        self._store = None
-        self._value = {"committed_steps": 0, "trajectories": 0, "inserted_steps": 0, "bytes": 0}
-        self._counts_at = self._bytes_at = -float("inf")
-
-    def get(self, now: float | None = None) -> dict:
-        from memory_store import MemoryStore
-
-        now = time.monotonic() if now is None else now
-        counts_due, bytes_due = now - self._counts_at >= self.counts_every_s, now - self._bytes_at >= self.bytes_every_s
-        if (counts_due or bytes_due) and self._store is None:
-            self._store = MemoryStore.open(self.url, read_only=True)
-        if counts_due:
-            stats = self._store.stats(with_bytes=False).values()
-            self._value.update(committed_steps=sum(s.committed_steps for s in stats),
-                               trajectories=sum(s.trajectories for s in stats),
-                               inserted_steps=sum(s.inserted_steps for s in stats))
-            self._counts_at = now
-        if bytes_due:
-            self._value["bytes"] = self._store.stored_bytes()
-            self._bytes_at = now
-        return dict(self._value)
-
-
-def learner_caption(status: dict, memory: dict | None) -> str:
-    """The learner's line of the live display: updates per network, last losses, samples per
-    insert, weights version, lag, and what the memory holds."""
-    updates = status.get("updates") or {}
-    inserts = status.get("inserts") or 0
-    per_insert = {k: f"{v / inserts:.2f}" for k, v in updates.items()} if inserts else {}
-    losses = {k: (f"{v:.4f}" if v is not None else "-") for k, v in (status.get("last_loss") or {}).items()}
-    line = (f"learner: updates {updates} losses {losses} samples/insert {per_insert} version {status.get('version')} "
-            f"inserts {inserts} lag {status.get('lag', 0):.1f} updates/s {status.get('updates_per_s', 0):.2f}")
-    if memory is not None:
-        line += (f"\nmemory: {memory['committed_steps']} steps in {memory['trajectories']} kept trajectories "
-                 f"({memory['inserted_steps']} ever inserted), {memory['bytes'] / 2**20:.1f} MiB")
-    return line
-
-
-class _Display:
-    """A live rich table per explorer and for the learner (only on a terminal)."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
-        self.live = None
-
-    def __enter__(self):
-        if self.enabled:
-            from rich.live import Live
-
-            self.live = Live(refresh_per_second=2)
-            self.live.__enter__()
-        return self
-
-    def __exit__(self, *exc):
-        if self.live is not None:
-            self.live.__exit__(*exc)
-
-    def update(self, progress: dict, status: dict, trajectories: dict, memory: dict | None = None) -> None:
-        if self.live is None:
-            return
-        table = explorer_table(progress)
-        table.caption = learner_caption(status, memory)
-        self.live.update(table)
-
-
-def explorer_table(progress: dict):
-    """The display's rich Table: a row per explorer (explorer -> its progress() dict), with the
-    learning diagnostics of its trajectory in flight so far (ground truth, never trained on)."""
-    from rich.table import Table
-
-    table = Table(title="MACARONS training")
-    for column in ("explorer", "scene", "trajectory", "step", "steps/s", "weights", "waited s", "done",
-                   *DIAGNOSTIC_COLUMNS):
-        table.add_column(column)
-    for i in sorted(progress):
-        p = progress[i]
-        diagnostics = p.get("diagnostics") or {}
-        table.add_row(str(i), str(p.get("scene")), str(p.get("trajectory")), str(p.get("step")),
-                      f"{p.get('steps_per_s', 0):.2f}", str(p.get("version")), f"{p.get('wait_s', 0):.0f}",
-                      str(p.get("finished")),
-                      *("-" if diagnostics.get(key) is None else f"{diagnostics[key]:.3f}" for key in DIAGNOSTIC_KEYS))
-    return table

@@ -18,8 +18,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from conf_errors import ConfigError
-
-RESUMED_KEYS = ("workers", "budget", "ray", "train", "fault")
+from launch_memory import open_memory
 
 
 @dataclass(frozen=True)
@@ -43,29 +42,6 @@ class SystemPlan:
 
 def _plain(node):
     return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
-
-
-def resolved_config(cfg) -> tuple[dict, Path, bool]:
-    """(plain config, run folder, resumed): `resume=<run folder>` takes that run's config.yaml,
-    except the keys RESUMED_KEYS, which come from this command."""
-    plain = _plain(cfg)
-    resume = plain.get("resume")
-    if resume is None:
-        from launch import run_dir_of
-
-        return plain, run_dir_of(cfg), False
-    folder = Path(str(resume)).expanduser().resolve()
-    saved = folder / "config.yaml"
-    if not saved.is_file():
-        raise ConfigError("resume", f"{folder} is not a run folder (no config.yaml there)")
-    if not (folder / "memory.zarr").exists() and not OmegaConf.load(saved).get("memory", {}).get("url"):
-        raise ConfigError("resume", f"{folder} holds no memory.zarr to continue")
-    base = _plain(OmegaConf.load(saved))
-    for key in RESUMED_KEYS:
-        if key in plain:
-            base[key] = plain[key]
-    base["resume"] = str(folder)
-    return base, folder, True
 
 
 def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
@@ -151,90 +127,35 @@ def thread_counts(cpus: int, workers: int, frozen: bool, explorer: int | None = 
     return {"explorer": explorer, "learner": learner}
 
 
-def open_memory(plan: SystemPlan, task: str):
-    """The run's memory: created on a first run, opened (and checked to match the explorer
-    config) on a resume; for task=replay any MACARONS memory whose images have the camera's size.
-    A memory whose trajectories were flown in another track is refused (see memory_depths)."""
-    from memory_store import MemoryStore
-    from workers.step_record import explorer_schema, macarons_store_settings
+def train_task(cfg, overrides: list[str] | None = None) -> dict:
+    """Run training; returns the summary (also written to <run_dir>/summary.json). overrides:
+    the command line's (launch_run_folder.resolved_config)."""
+    from launch_run_folder import resolved_config
 
-    spec = plan.explorer
-    camera = spec.scenes.camera
-    if task == "replay":
-        store = MemoryStore.open(plan.memory_url, read_only=True)
-        size = list(store.settings.shaping.get("image_size", []))
-        if size != [camera.width, camera.height]:
-            raise ConfigError("camera", f"the memory {plan.memory_url} holds {size} (width, height) images, "
-                                        f"the camera renders {[camera.width, camera.height]}")
-    else:
-        schema = explorer_schema(spec.explorer, spec.models, camera.height, camera.width)
-        settings = macarons_store_settings(spec.explorer, camera.height, camera.width, spec.memory.slots_per_explorer)
-        store = (MemoryStore.open(plan.memory_url, schema, settings) if plan.resumed
-                 else MemoryStore.open_or_create(plan.memory_url, schema, settings))
-    check_memory_track(store, plan)
-    return store
-
-
-def memory_depths(store) -> set[str]:
-    """The depth sources ("network", "ground_truth") the memory's kept trajectories were flown
-    with (the explorer records it in each trajectory's attributes)."""
-    from memory_store import layout
-
-    depths = set()
-    for explorer in store.explorer_ids():
-        table = store.read_commit_table(explorer)
-        group = store.explorer_group(explorer)
-        for slot in range(store.settings.slots_per_explorer):
-            if table[slot, layout.TRAJECTORY] < 0:
-                continue
-            try:
-                extra = dict(group[layout.slot_name(slot)].attrs).get("extra") or {}
-            except KeyError:          # a slot whose first write has not landed: nothing to replay yet
-                continue
-            if extra.get("depth"):
-                depths.add(str(extra["depth"]))
-    return depths
-
-
-def check_memory_track(store, plan: SystemPlan) -> None:
-    """Occupancy and coverage targets carved from network depth and from the renderer's are not
-    the same experiment: a run replays only trajectories flown in its own track."""
-    from workers.config import TRACKS
-
-    flown = memory_depths(store)
-    foreign = flown - {TRACKS[plan.track]}
-    if foreign:
-        tracks = sorted(track for track, depth in TRACKS.items() if depth in flown)
-        raise ConfigError("track", f"the memory {plan.memory_url} holds trajectories of track(s) {tracks} "
-                                   f"(depth {sorted(flown)}); this run's track is {plan.track!r}. Pass "
-                                   f"track=<the memory's track> or use another memory")
-
-
-def train_task(cfg) -> dict:
-    """Run training; returns the summary (also written to <run_dir>/summary.json)."""
-    plain, run_dir, resumed = resolved_config(cfg)
+    plain, run_dir, resumed = resolved_config(cfg, overrides)
     plan = plan_of(plain, run_dir, resumed, "train")
-    return _run(plan, plain, "train")
+    return _run(plan, plain, "train", overrides)
 
 
-def replay_task(cfg) -> dict:
-    plain, run_dir, resumed = resolved_config(cfg)
+def replay_task(cfg, overrides: list[str] | None = None) -> dict:
+    from launch_run_folder import resolved_config
+
+    plain, run_dir, resumed = resolved_config(cfg, overrides)
     if not (plain.get("memory") or {}).get("url") and not resumed:
         raise ConfigError("memory.url", "task=replay needs an existing memory: memory.url=<path to memory.zarr>")
     plan = plan_of(plain, run_dir, resumed, "replay")
-    return _run(plan, plain, "replay")
+    return _run(plan, plain, "replay", overrides)
 
 
-def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
+def _checks(plan: SystemPlan, task: str) -> tuple[dict | None, Path, bool]:
+    """Everything that can refuse the run, read-only, under the run folder's lock: (learner
+    checkpoint state or None, its path, whether the trajectories budget is already spent)."""
     from memory_store.errors import MemoryStoreError
 
-    plan.run_dir.mkdir(parents=True, exist_ok=True)
-    (plan.run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
     try:
-        store = open_memory(plan, task)
+        open_memory(plan, task, write=False)
     except MemoryStoreError as error:
         raise ConfigError("memory.url", str(error)) from error
-    inserted_before = _inserted(store)
     checkpoint = plan.run_dir / "checkpoints" / "latest.pt"
     state = None
     if checkpoint.exists():
@@ -249,18 +170,62 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
             raise ConfigError("track", f"the learner checkpoint {checkpoint} was trained in track "
                                        f"{state.get('track', 'rgb')!r}, this run's track is {plan.track!r}: "
                                        f"a run keeps its track (use another run_dir)")
-    print(track_line(plan, plain), flush=True)
+    spent = False
     if task == "train" and plan.budget.trajectories is not None:
-        from launch_supervisor import finished_trajectories, remaining_trajectories, trajectory_rows
+        from launch_supervisor import finished_trajectories, remaining_trajectories
 
         finished = finished_trajectories(plan.run_dir)
-        if not any(remaining_trajectories(plan.budget.trajectories, plan.workers, finished).values()):
-            # The run's budget was spent in earlier sessions: no Ray, no new trajectory.
-            return _finish({"reason": "budget already reached", "seconds": 0.0, "task": task,
-                            "finished_trajectories": {str(k): v for k, v in sorted(finished.items())},
-                            "learner": _checkpoint_status(state, checkpoint), "explorers": {},
-                            "restarts": {"learner": 0, "explorers": {}},
-                            "trajectories": trajectory_rows(plan.run_dir)}, plan, store, inserted_before)
+        spent = not any(remaining_trajectories(plan.budget.trajectories, plan.workers, finished).values())
+    if task == "train" and not spent:
+        from launch import check_scenes
+
+        check_scenes(plan.explorer.scenes)
+    return state, checkpoint, spent
+
+
+def _run(plan: SystemPlan, plain: dict, task: str, overrides: list[str] | None = None) -> dict:
+    """Claim the run folder, check, and only then write into it and run."""
+    from launch_run_folder import Claim
+
+    claim = Claim(plan.run_dir, plan.memory_url if task == "train" else None, "resume" if plan.resumed else "run_dir")
+    try:
+        checked = _checks(plan, task)
+    except BaseException:
+        claim.refuse()
+        raise
+    try:
+        for line in claim.accept():
+            print(line, flush=True)
+        return _accepted(plan, plain, task, overrides, *checked)
+    finally:
+        claim.release()
+
+
+def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, state, checkpoint: Path, spent: bool) -> dict:
+    from launch_run_folder import OVERRIDES
+    from memory_store.errors import MemoryStoreError
+
+    (plan.run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
+    if overrides is not None and not plan.resumed and not (plan.run_dir / OVERRIDES).exists():
+        # The command that made the run: a resume's overrides are read as changes to it (a
+        # resume's own do not make the run's config, so a run without the file stays without).
+        (plan.run_dir / OVERRIDES).write_text(OmegaConf.to_yaml(OmegaConf.create(list(overrides))))
+    try:
+        store = open_memory(plan, task)
+    except MemoryStoreError as error:
+        raise ConfigError("memory.url", str(error)) from error
+    inserted_before = _inserted(store)
+    print(track_line(plan, plain), flush=True)
+    if spent:
+        from launch_supervisor import finished_trajectories, trajectory_rows
+
+        # The run's budget was spent in earlier sessions: no Ray, no new trajectory.
+        finished = finished_trajectories(plan.run_dir)
+        return _finish({"reason": "budget already reached", "seconds": 0.0, "task": task,
+                        "finished_trajectories": {str(k): v for k, v in sorted(finished.items())},
+                        "learner": _checkpoint_status(state, checkpoint), "explorers": {},
+                        "restarts": {"learner": 0, "explorers": {}},
+                        "trajectories": trajectory_rows(plan.run_dir)}, plan, store, inserted_before)
     import signal
 
     import ray
@@ -271,17 +236,34 @@ def _run(plan: SystemPlan, plain: dict, task: str) -> dict:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     # A Ray already running in this process (tests, notebooks) is used and left running.
     owned = not ray.is_initialized()
+    # A Ray this run starts on this host is the run's: what runs below this driver before it
+    # starts is not (launch_processes.ProcessRecord).
+    before_ray = None
+    if owned and not plan.ray_address:
+        from launch_processes import descendants
+
+        before_ray = descendants(os.getpid())
     if owned and plan.ray_address:
         ray.init(address=plan.ray_address, include_dashboard=False)
     elif owned:
         start_local_ray(plan.ray_cpus or os.cpu_count())
+    # Its processes are recorded in the run folder, so that a launch after a crash of this
+    # driver can stop what it left.
+    processes = None
+    if before_ray is not None:
+        from launch_processes import ProcessRecord
+
+        processes = ProcessRecord(plan.run_dir, before_ray)
+        processes.refresh()
     try:
         from launch_supervisor import Supervisor
 
-        summary = Supervisor(plan, task).run()
+        summary = Supervisor(plan, task, processes).run()
     finally:
         if owned:
             ray.shutdown()
+        if processes is not None:
+            processes.remove()
     return _finish(summary, plan, store, inserted_before)
 
 

@@ -203,7 +203,7 @@ def run_outside_ray(preset: str, workers: int, steps: int, folder: Path, threads
     supervisor), started together once every scene is built, each writing its memory group."""
     import multiprocessing
 
-    from launch_train import open_memory
+    from launch_memory import open_memory
 
     began = time.monotonic()
     plan = _plan(preset, workers, steps, folder, threads)

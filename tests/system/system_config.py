@@ -1,4 +1,5 @@
-"""Composing the project's config for in-process runs of launch.dispatch."""
+"""Composing the project's config for in-process runs of launch.dispatch, and run folders made
+without Ray for the tests of what a launch accepts."""
 
 from pathlib import Path
 
@@ -10,3 +11,41 @@ ROOT = Path(__file__).resolve().parents[2]
 def compose_config(*overrides):
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         return compose("config", overrides=list(overrides))
+
+
+def run_command(*overrides):
+    """launch.dispatch as `python launch.py <overrides>` runs it: with the overrides as the
+    command line's (a resume reads its overrides as changes to the run's own command)."""
+    from launch import dispatch
+
+    return dispatch(compose_config(*overrides), overrides=list(overrides))
+
+
+RUN = ("preset=tiny", "explorer.steps=3", "train.progress=false", "train.log_coverage=false")
+
+
+def make_run(folder):
+    """A run folder as a first launch of RUN leaves it (config.yaml, overrides.yaml, its memory,
+    one finished trajectory counted), made without Ray: a resume with budget.trajectories=1 then
+    stops at once ("budget already reached")."""
+    from omegaconf import OmegaConf
+
+    from launch import _plain
+    from launch_memory import open_memory
+    from launch_run_folder import OVERRIDES
+    from launch_supervisor import write_run_state
+    from launch_train import plan_of
+
+    line = [*RUN, f"run_dir={folder}"]
+    plain = _plain(compose_config(*line))
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
+    (folder / OVERRIDES).write_text(OmegaConf.to_yaml(OmegaConf.create(line)))
+    open_memory(plan_of(plain, folder, False, "train"), "train")
+    write_run_state(folder, {0: 1})
+    return folder
+
+
+def snapshot(folder):
+    """Every file under folder with its bytes (to show that a refused launch changed nothing)."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}

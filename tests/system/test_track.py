@@ -13,7 +13,8 @@ from omegaconf import OmegaConf
 from conf_errors import ConfigError
 from launch import EXIT_BAD_CONFIG, _plain, dispatch
 from launch_supervisor import RUN_STATE, write_run_state
-from launch_train import memory_depths, open_memory, plan_of, track_line
+from launch_memory import memory_depths, open_memory
+from launch_train import plan_of, track_line
 
 from system_config import compose_config
 

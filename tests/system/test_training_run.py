@@ -14,7 +14,7 @@ import torch
 from launch import dispatch
 from memory_store import MemoryStore, check
 
-from system_config import ROOT, compose_config
+from system_config import ROOT, compose_config, run_command
 
 TINY_NO_BUDGET = ("preset=tiny", "train.progress=false", "budget.minutes=null")
 TINY = (*TINY_NO_BUDGET, "budget.trajectories=1")
@@ -24,9 +24,8 @@ STEPS = 5
 @pytest.fixture(scope="module")
 def smoke_run(ray_session, tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("smoke")
-    cfg = compose_config(*TINY, "workers=2", f"explorer.steps={STEPS}", "replay=light",
-                         "learner.publish_every=2", "learner.checkpoint_every=4", f"run_dir={run_dir}")
-    assert dispatch(cfg) == 0
+    assert run_command(*TINY, "workers=2", f"explorer.steps={STEPS}", "replay=light",
+                       "learner.publish_every=2", "learner.checkpoint_every=4", f"run_dir={run_dir}") == 0
     return run_dir, json.loads((run_dir / "summary.json").read_text())
 
 
@@ -133,7 +132,7 @@ def test_training_trajectories_log_their_learning_diagnostics(smoke_run):
 
 
 def test_the_display_shows_the_memory_size_and_rereads_it_only_when_due(smoke_run, monkeypatch):
-    from launch_supervisor import MemorySize, learner_caption
+    from launch_display import MemorySize, learner_caption
 
     run_dir, summary = smoke_run
     store = MemoryStore.open(run_dir / "memory.zarr", read_only=True)
@@ -161,8 +160,7 @@ def test_the_display_shows_the_memory_size_and_rereads_it_only_when_due(smoke_ru
 def test_resume_continues_counters_and_memory(smoke_run):
     run_dir, before = smoke_run
     # The budget counts the run's trajectories: 2 per explorer, 1 already flown, so 1 more each.
-    cfg = compose_config(*TINY_NO_BUDGET, "budget.trajectories=2", f"resume={run_dir}", "workers=2")
-    assert dispatch(cfg) == 0
+    assert run_command(*TINY_NO_BUDGET, "budget.trajectories=2", f"resume={run_dir}", "workers=2") == 0
     after = json.loads((run_dir / "summary.json").read_text())
     assert after["finished_trajectories"] == {"0": 2, "1": 2}
     assert after["inserted_steps_before"] == before["inserted_steps"]
@@ -182,8 +180,7 @@ def test_resuming_a_finished_run_stops_at_once_with_its_summary(smoke_run, capsy
     state = json.loads((run_dir / "run_state.json").read_text())
     assert state["finished_trajectories"] == {"0": 2, "1": 2}
     began = time.monotonic()
-    cfg = compose_config(*TINY_NO_BUDGET, "budget.trajectories=2", f"resume={run_dir}", "workers=2")
-    assert dispatch(cfg) == 0
+    assert run_command(*TINY_NO_BUDGET, "budget.trajectories=2", f"resume={run_dir}", "workers=2") == 0
     assert time.monotonic() - began < 20            # no explorer, no learner was started
     after = json.loads((run_dir / "summary.json").read_text())
     assert after["reason"] == "budget already reached"

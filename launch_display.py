@@ -1,0 +1,103 @@
+"""The live display of a training run (rich, on a terminal): a row per explorer with the
+learning diagnostics of its trajectory in flight, the learner's line, and what the memory holds
+(MemorySize re-reads it at a bounded rate)."""
+
+from __future__ import annotations
+
+import time
+
+from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
+
+# The live display's short names of the diagnostics.
+DIAGNOSTIC_COLUMNS = ("abs rel", "d<1.25", "occ AUROC", "occ acc", "gain rho")
+
+
+class MemorySize:
+    """What the memory holds, for the live display: committed steps and kept trajectories (the
+    commit tables, one small read per explorer) re-read at most every counts_every_s; stored
+    bytes (a walk over the store's files) at most every bytes_every_s."""
+
+    def __init__(self, url: str, counts_every_s: float = 2.0, bytes_every_s: float = 30.0):
+        self.url, self.counts_every_s, self.bytes_every_s = url, counts_every_s, bytes_every_s
+        self._store = None
+        self._value = {"committed_steps": 0, "trajectories": 0, "inserted_steps": 0, "bytes": 0}
+        self._counts_at = self._bytes_at = -float("inf")
+
+    def get(self, now: float | None = None) -> dict:
+        from memory_store import MemoryStore
+
+        now = time.monotonic() if now is None else now
+        counts_due, bytes_due = now - self._counts_at >= self.counts_every_s, now - self._bytes_at >= self.bytes_every_s
+        if (counts_due or bytes_due) and self._store is None:
+            self._store = MemoryStore.open(self.url, read_only=True)
+        if counts_due:
+            stats = self._store.stats(with_bytes=False).values()
+            self._value.update(committed_steps=sum(s.committed_steps for s in stats),
+                               trajectories=sum(s.trajectories for s in stats),
+                               inserted_steps=sum(s.inserted_steps for s in stats))
+            self._counts_at = now
+        if bytes_due:
+            self._value["bytes"] = self._store.stored_bytes()
+            self._bytes_at = now
+        return dict(self._value)
+
+
+def learner_caption(status: dict, memory: dict | None) -> str:
+    """The learner's line of the live display: updates per network, last losses, samples per
+    insert, weights version, lag, and what the memory holds."""
+    updates = status.get("updates") or {}
+    inserts = status.get("inserts") or 0
+    per_insert = {k: f"{v / inserts:.2f}" for k, v in updates.items()} if inserts else {}
+    losses = {k: (f"{v:.4f}" if v is not None else "-") for k, v in (status.get("last_loss") or {}).items()}
+    line = (f"learner: updates {updates} losses {losses} samples/insert {per_insert} version {status.get('version')} "
+            f"inserts {inserts} lag {status.get('lag', 0):.1f} updates/s {status.get('updates_per_s', 0):.2f}")
+    if memory is not None:
+        line += (f"\nmemory: {memory['committed_steps']} steps in {memory['trajectories']} kept trajectories "
+                 f"({memory['inserted_steps']} ever inserted), {memory['bytes'] / 2**20:.1f} MiB")
+    return line
+
+
+class Display:
+    """A live rich table per explorer and for the learner (only on a terminal)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.live = None
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.live import Live
+
+            self.live = Live(refresh_per_second=2)
+            self.live.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self.live is not None:
+            self.live.__exit__(*exc)
+
+    def update(self, progress: dict, status: dict, trajectories: dict, memory: dict | None = None) -> None:
+        if self.live is None:
+            return
+        table = explorer_table(progress)
+        table.caption = learner_caption(status, memory)
+        self.live.update(table)
+
+
+def explorer_table(progress: dict):
+    """The display's rich Table: a row per explorer (explorer -> its progress() dict), with the
+    learning diagnostics of its trajectory in flight so far (ground truth, never trained on)."""
+    from rich.table import Table
+
+    table = Table(title="MACARONS training")
+    for column in ("explorer", "scene", "trajectory", "step", "steps/s", "weights", "waited s", "done",
+                   *DIAGNOSTIC_COLUMNS):
+        table.add_column(column)
+    for i in sorted(progress):
+        p = progress[i]
+        diagnostics = p.get("diagnostics") or {}
+        table.add_row(str(i), str(p.get("scene")), str(p.get("trajectory")), str(p.get("step")),
+                      f"{p.get('steps_per_s', 0):.2f}", str(p.get("version")), f"{p.get('wait_s', 0):.0f}",
+                      str(p.get("finished")),
+                      *("-" if diagnostics.get(key) is None else f"{diagnostics[key]:.3f}" for key in DIAGNOSTIC_KEYS))
+    return table

@@ -1,0 +1,253 @@
+"""Whether a launch may use a run folder, decided before anything is written there.
+
+A run folder's `config.yaml` is the run's config. `resume=<run>` continues the run with it;
+the command may change only the keys of CHANGEABLE_ON_RESUME (how many explorers, how long,
+how Ray runs, the display, fault injection): any other key it sets to a value that differs
+from the run's is refused, with the keys named. A group override (`preset=cpu`) sets every key
+of that group option; it is refused where those keys differ from the run's. The run's own
+command-line overrides are kept in `overrides.yaml`, so that a resume's overrides are read as
+changes to that command (`resume=<run> preset=tiny` on a `preset=tiny explorer.steps=5` run
+changes nothing); for a run made before that file existed, the group option's keys are compared
+as the option sets them. A launch with `run_dir=<a folder holding a run>` and no `resume` is
+accepted only if its whole config agrees with the run's, outside the same changeable keys.
+
+Then the launch claims the folder (launch_lock: the run folder, and the memory it writes) and
+runs its remaining checks under that lock; a refusal releases it and removes what the claim
+created (lock files, folders that did not exist), so a refused launch leaves the folder as it
+found it. Once accepted, the Ray processes a dead earlier session of the folder left running
+are stopped (launch_processes).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from conf_errors import ConfigError
+
+CONF = Path(__file__).resolve().parent / "conf"
+# What a resume may change: explorers, budget, Ray, the display and polling, fault injection.
+CHANGEABLE_ON_RESUME = ("workers", "budget", "ray", "train", "fault")
+# Where the run is, not what it computes.
+PLACE_KEYS = ("resume", "run_dir", "hydra")
+OVERRIDES = "overrides.yaml"
+
+
+class _Absent:
+    def __repr__(self) -> str:
+        return "(absent)"
+
+
+ABSENT = _Absent()
+
+
+def command_overrides() -> list[str] | None:
+    """The command line's overrides when Hydra launched this job (None otherwise)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized():
+        return None
+    return [str(line) for line in HydraConfig.get().overrides.task]
+
+
+def _plain(node):
+    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+
+
+def resolved_config(cfg, overrides: list[str] | None) -> tuple[dict, Path, bool]:
+    """(plain config, run folder, resumed). `resume=<run folder>` takes that run's config.yaml,
+    with the CHANGEABLE_ON_RESUME keys from this command; a command that changes another key, or
+    a new launch into a folder holding a different run, is refused (ConfigError). `overrides`:
+    the command line's; None (a caller that composed the config itself) compares the whole
+    composed config."""
+    plain = _plain(cfg)
+    resume = plain.get("resume")
+    if resume is None:
+        from launch import run_dir_of
+
+        run_dir = run_dir_of(cfg)
+        saved = run_dir / "config.yaml"
+        if saved.is_file():
+            run = _plain(OmegaConf.load(saved))
+            changes = differences(run, plain, set(leaves(plain)) | set(leaves(run)))
+            if changes:
+                raise ConfigError("run_dir", f"{run_dir} holds a run whose config differs from this command's in "
+                                             f"{describe(changes)}. Continue that run with resume={run_dir} (it may "
+                                             f"change only {', '.join(CHANGEABLE_ON_RESUME)}), or use another run_dir")
+        return plain, run_dir, False
+    folder = Path(str(resume)).expanduser().resolve()
+    saved = folder / "config.yaml"
+    if not saved.is_file():
+        raise ConfigError("resume", f"{folder} is not a run folder (no config.yaml there)")
+    if plain.get("run_dir") and Path(str(plain["run_dir"])).expanduser().resolve() != folder:
+        raise ConfigError("run_dir", f"resume={folder} continues the run in its own folder; drop "
+                                     f"run_dir={plain['run_dir']}")
+    base = _plain(OmegaConf.load(saved))
+    if not (folder / "memory.zarr").exists() and not (base.get("memory") or {}).get("url"):
+        raise ConfigError("resume", f"{folder} holds no memory.zarr to continue")
+    original = folder / OVERRIDES
+    changes = resume_changes(base, plain, overrides,
+                             [str(line) for line in OmegaConf.load(original)] if original.is_file() else None)
+    if changes:
+        raise ConfigError("resume", f"resume={folder} continues that run with its own config.yaml; this command "
+                                    f"changes {describe(changes)}. A resume may change only "
+                                    f"{', '.join(CHANGEABLE_ON_RESUME)}: for other settings start a new run "
+                                    f"(another run_dir)")
+    for key in CHANGEABLE_ON_RESUME:
+        if key in plain:
+            base[key] = plain[key]
+    base["resume"] = str(folder)
+    return base, folder, True
+
+
+def resume_changes(saved: dict, composed: dict, overrides: list[str] | None,
+                   original: list[str] | None) -> list[tuple[str, object, object]]:
+    """(key, the run's value, the asked value) for every key outside CHANGEABLE_ON_RESUME and
+    PLACE_KEYS that the resume command sets to another value than the run's config.yaml."""
+    if overrides is None:
+        return differences(saved, composed, set(leaves(composed)))
+    typed = [o for o in _parse(overrides) if _compared(o.key_or_group)]
+    if not typed:
+        return []
+    keys = {o.key_or_group for o in typed if not _is_group(o.key_or_group)}
+    if original is not None:
+        # The run's own command with this one's overrides in place of the same keys'.
+        replaced = {o.key_or_group for o in typed}
+        kept = [o.input_line for o in _parse(original) if not o.key_or_group.startswith("hydra")]
+        merged = [line for line, o in zip(kept, _parse(kept)) if o.key_or_group not in replaced]
+        merged += [o.input_line for o in typed]
+        before, asked = _compose(kept), _compose(merged)
+        flat_before, flat_asked = leaves(before), leaves(asked)
+        keys |= {key for key in set(flat_before) | set(flat_asked)
+                 if flat_before.get(key, ABSENT) != flat_asked.get(key, ABSENT)}
+    else:
+        asked = composed
+        for o in typed:
+            if _is_group(o.key_or_group):
+                keys |= group_keys(o.key_or_group, o.value())
+    return differences(saved, asked, keys)
+
+
+def group_keys(group: str, option) -> set[str]:
+    """The keys a group option sets, as Hydra composes it: those that differ between the config
+    with that option and the config without the group."""
+    with_option = leaves(_compose([f"{group}={option}"], resolve=False))
+    without = leaves(_compose([f"~{group}"], resolve=False))
+    return {key for key in set(with_option) | set(without) if with_option.get(key, ABSENT) != without.get(key, ABSENT)}
+
+
+def differences(saved: dict, asked: dict, keys) -> list[tuple[str, object, object]]:
+    out = []
+    for key in sorted(k for k in keys if _compared(k)):
+        before, after = value_at(saved, key), value_at(asked, key)
+        if before != after:
+            out.append((key, before, after))
+    return out
+
+
+def describe(changes, limit: int = 10) -> str:
+    shown = "; ".join(f"{key} (run {before!r}, this command {after!r})" for key, before, after in changes[:limit])
+    more = f"; ... and {len(changes) - limit} more" if len(changes) > limit else ""
+    return f"{len(changes)} key(s): {shown}{more}"
+
+
+def value_at(tree, key: str):
+    for part in key.split("."):
+        if not isinstance(tree, dict) or part not in tree:
+            return ABSENT
+        tree = tree[part]
+    return tree
+
+
+def leaves(tree, prefix: str = "") -> dict:
+    """Dotted key -> value of every non-mapping value (lists are values)."""
+    if not isinstance(tree, dict) or (prefix and not tree):
+        return {prefix: tree} if prefix else {}
+    out = {}
+    for key, value in tree.items():
+        out.update(leaves(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def _compared(key: str) -> bool:
+    top = key.replace("/", ".").split(".")[0]
+    return top not in CHANGEABLE_ON_RESUME + PLACE_KEYS
+
+
+def _is_group(key: str) -> bool:
+    return (CONF / key).is_dir()
+
+
+def _parse(lines: list[str]):
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    return OverridesParser.create().parse_overrides(list(lines))
+
+
+def _compose(overrides: list[str], resolve: bool = True) -> dict:
+    """The project's config with these overrides, as Hydra composes it (inside the running Hydra
+    app, or on its own)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        cfg = compose("config", overrides=list(overrides))
+    else:
+        with initialize_config_dir(config_dir=str(CONF), version_base=None):
+            cfg = compose("config", overrides=list(overrides))
+    return OmegaConf.to_container(cfg, resolve=resolve)
+
+
+class Claim:
+    """The run folder (and the memory a training run writes) locked for this launch. refuse():
+    give it back as it was; accept(): the run goes ahead; release(): at the end of the run."""
+
+    def __init__(self, run_dir: Path, memory_url: str | None, key: str):
+        from launch_lock import RUN_LOCK, acquire, memory_lock_path
+
+        self.run_dir = Path(run_dir)
+        self.created: list[Path] = []
+        self.locks = []
+        try:
+            self._make(self.run_dir)
+            self.locks.append(acquire(self.run_dir / RUN_LOCK, f"run folder {self.run_dir}", key))
+            lock = memory_lock_path(memory_url) if memory_url else None
+            if lock is not None and lock.parent != self.run_dir:
+                self._make(lock.parent)
+            if lock is not None:
+                self.locks.append(acquire(lock, f"memory {memory_url}", "memory.url"))
+        except BaseException:
+            self.refuse()
+            raise
+
+    def _make(self, folder: Path) -> None:
+        missing = [p for p in [folder, *folder.parents] if not p.exists()]
+        folder.mkdir(parents=True, exist_ok=True)
+        self.created += reversed(missing)        # outermost first, removed last
+
+    def refuse(self) -> None:
+        self.release()
+        for folder in reversed(self.created):
+            try:
+                folder.rmdir()                    # only if still empty
+            except OSError:
+                pass
+
+    def accept(self) -> list[str]:
+        """Console lines: stale locks taken over, leftover processes of a dead session stopped."""
+        from launch_lock import describe as holder
+        from launch_processes import stop_leftovers
+
+        lines = [f"{lock.path}: took over the lock of {holder(lock.previous)}, which has ended"
+                 for lock in self.locks if lock.previous]
+        stopped = stop_leftovers(self.run_dir)
+        if stopped:
+            lines.append(f"stopped {len(stopped)} process(es) that a dead earlier session of this run left "
+                         f"running: " + ", ".join(f"{p['pid']} ({p['name'][:40]})" for p in stopped))
+        return lines
+
+    def release(self) -> None:
+        for lock in reversed(self.locks):
+            lock.release()
+        self.locks = []

@@ -1,0 +1,102 @@
+"""A launch is accepted or refused before it writes anything into a run folder: a new launch
+into a folder holding another run, a resume that changes a key it may not change, an
+evaluation into a training run, a checkpoint that would run code. A refused launch leaves the
+folder byte for byte as it was; a resume may change only workers, budget, ray, train, fault."""
+
+import json
+import subprocess
+import sys
+
+import torch
+from omegaconf import OmegaConf
+
+from launch import EXIT_BAD_CONFIG, dispatch
+from launch_run_folder import OVERRIDES
+from learner.checkpoint import FORMAT
+
+from system_config import ROOT, compose_config, make_run, run_command, snapshot
+
+
+def launch(*args):
+    return subprocess.run([sys.executable, "launch.py", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_a_new_launch_into_a_folder_holding_another_run_is_refused_and_writes_nothing(tmp_path):
+    run = make_run(tmp_path / "run")
+    before = snapshot(run)
+    done = launch(f"run_dir={run}", "preset=cpu")
+    assert done.returncode == EXIT_BAD_CONFIG, done.stderr[-2000:]
+    assert "config key 'run_dir'" in done.stderr and "camera.height (run 36, this command 90)" in done.stderr
+    assert f"resume={run}" in done.stderr
+    assert snapshot(run) == before
+
+
+def test_a_resume_that_changes_other_keys_is_refused_naming_them(tmp_path):
+    run = make_run(tmp_path / "run")
+    before = snapshot(run)
+    done = launch(f"resume={run}", "preset=cpu", "budget.trajectories=1")
+    assert done.returncode == EXIT_BAD_CONFIG, done.stderr[-2000:]
+    assert "config key 'resume'" in done.stderr and "camera.height (run 36, this command 90)" in done.stderr
+    assert "workers, budget, ray, train, fault" in done.stderr
+    done = launch(f"resume={run}", "learner.lr.depth=0.001", "budget.trajectories=1")
+    assert done.returncode == EXIT_BAD_CONFIG
+    assert "changes 1 key(s): learner.lr.depth (run 0.0001, this command 0.001)" in done.stderr
+    assert snapshot(run) == before
+
+
+def test_a_resume_may_change_the_documented_keys_and_repeat_the_runs_own(tmp_path):
+    run = make_run(tmp_path / "run")
+    # preset=tiny again changes nothing: the run's own command had it, and explorer.steps=3 after it.
+    assert run_command(f"resume={run}", "preset=tiny", "budget.trajectories=1", "budget.minutes=5",
+                       "ray.num_cpus=1", "train.poll_s=0.2", "workers=1") == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["reason"] == "budget already reached"
+    saved = OmegaConf.load(run / "config.yaml")
+    assert saved.budget.minutes == 5 and saved.ray.num_cpus == 1 and saved.train.poll_s == 0.2
+    assert saved.explorer.steps == 3 and saved.preset_name == "tiny"
+
+
+def test_without_the_runs_overrides_a_group_option_is_compared_key_by_key(tmp_path, capsys):
+    run = make_run(tmp_path / "run")
+    (run / OVERRIDES).unlink()              # a run made before overrides.yaml existed
+    before = snapshot(run)
+    assert run_command(f"resume={run}", "preset=tiny", "budget.trajectories=1") == EXIT_BAD_CONFIG
+    err = capsys.readouterr().err
+    tiny_steps = compose_config("preset=tiny").explorer.steps
+    assert f"changes 1 key(s): explorer.steps (run 3, this command {tiny_steps})" in err
+    assert snapshot(run) == before
+    assert run_command(f"resume={run}", "budget.trajectories=1") == 0
+
+
+class CreatesAFile:
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def test_a_run_whose_checkpoint_would_run_code_is_refused_before_ray(tmp_path):
+    run = make_run(tmp_path / "run")
+    marker = tmp_path / "created_by_the_checkpoint"
+    (run / "checkpoints").mkdir()
+    torch.save({"format": FORMAT, "models": {}, "track": "rgb", "x": CreatesAFile(marker)},
+               run / "checkpoints" / "latest.pt")
+    before = snapshot(run)
+    done = launch(f"resume={run}", "budget.trajectories=2")
+    assert done.returncode == EXIT_BAD_CONFIG, done.stderr[-2000:]
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "latest.pt" in lines[0] and "weights_only=True" in lines[0], done.stderr
+    assert "Started a local Ray" not in done.stderr + done.stdout
+    assert not marker.exists()
+    assert snapshot(run) == before
+
+
+def test_an_evaluation_into_a_training_run_folder_is_refused(tmp_path, capsys):
+    run = make_run(tmp_path / "run")
+    before = snapshot(run)
+    cfg = compose_config("preset=tiny", "task=evaluate", "policy=[random]", f"run_dir={run}")
+    assert dispatch(cfg) == EXIT_BAD_CONFIG
+    assert "config key 'run_dir'" in capsys.readouterr().err
+    assert snapshot(run) == before
