@@ -114,15 +114,13 @@ TASKS = {"evaluate": evaluate_task, "train": train_task, "replay": replay_task}
 def dispatch(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     """Run the configured task; returns the process exit status. overrides: the command line's
     (read from Hydra when it launched this job); a resume compares them with the run's."""
-    from launch_run_folder import command_overrides
+    from launch_run_folder import command_overrides, task_of
     from scenes.mesh import MeshError
 
-    task_name = cfg.get("task_name")
-    if task_name not in TASKS:
-        print(f"config key 'task_name': task {task_name!r} is not available "
-              f"(available: {sorted(TASKS)})", file=sys.stderr)
-        return EXIT_BAD_CONFIG
     try:
+        task_name = task_of(cfg)
+        if task_name not in TASKS:
+            raise ConfigError("task_name", f"task {task_name!r} is not available (available: {sorted(TASKS)})")
         return TASKS[task_name](cfg, overrides if overrides is not None else command_overrides()) or 0
     except ConfigError as error:
         print(f"invalid configuration: {error}", file=sys.stderr)

@@ -55,6 +55,20 @@ def _plain(node):
     return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
 
 
+def task_of(cfg) -> str | None:
+    """The task to run: the command's, or on a resume the run's (a task=replay run resumed
+    without `task=replay` on the command line stays a replay, not a training run writing into
+    the memory it replays; a `task=` that differs is refused with the other keys it changes)."""
+    resume = cfg.get("resume")
+    if resume is None:
+        return cfg.get("task_name")
+    saved = Path(str(resume)).expanduser().resolve() / "config.yaml"
+    task = OmegaConf.load(saved).get("task_name") if saved.is_file() else cfg.get("task_name")
+    if task == "evaluate":
+        raise ConfigError("resume", f"{saved.parent} holds an evaluation: there is nothing to continue")
+    return task
+
+
 def resolved_config(cfg, overrides: list[str] | None) -> tuple[dict, Path, bool]:
     """(plain config, run folder, resumed). `resume=<run folder>` takes that run's config.yaml,
     with the CHANGEABLE_ON_RESUME keys from this command; a command that changes another key, or

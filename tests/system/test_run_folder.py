@@ -7,11 +7,13 @@ import json
 import subprocess
 import sys
 
+import pytest
 import torch
 from omegaconf import OmegaConf
 
+from conf_errors import ConfigError
 from launch import EXIT_BAD_CONFIG, dispatch
-from launch_run_folder import OVERRIDES
+from launch_run_folder import OVERRIDES, task_of
 from learner.checkpoint import FORMAT
 
 from system_config import ROOT, compose_config, make_run, run_command, snapshot
@@ -100,3 +102,23 @@ def test_an_evaluation_into_a_training_run_folder_is_refused(tmp_path, capsys):
     assert dispatch(cfg) == EXIT_BAD_CONFIG
     assert "config key 'run_dir'" in capsys.readouterr().err
     assert snapshot(run) == before
+
+
+def test_a_resume_runs_the_runs_own_task(tmp_path, capsys):
+    flights = make_run(tmp_path / "flights")
+    replay = tmp_path / "replay"
+    line = ["preset=tiny", "task=replay", f"memory.url={flights / 'memory.zarr'}", f"run_dir={replay}"]
+    replay.mkdir()
+    (replay / "config.yaml").write_text(OmegaConf.to_yaml(compose_config(*line), resolve=True))
+    (replay / OVERRIDES).write_text(OmegaConf.to_yaml(OmegaConf.create(line)))
+    # The command's default task is train; resuming a replay run replays.
+    assert task_of(compose_config(f"resume={replay}")) == "replay"
+    assert task_of(compose_config(f"resume={flights}")) == "train"
+    before = snapshot(replay)
+    assert run_command(f"resume={replay}", "task=train") == EXIT_BAD_CONFIG
+    assert "task_name (run 'replay', this command 'train')" in capsys.readouterr().err
+    assert snapshot(replay) == before
+    (replay / "config.yaml").write_text((replay / "config.yaml").read_text().replace("task_name: replay",
+                                                                                   "task_name: evaluate"))
+    with pytest.raises(ConfigError, match="holds an evaluation"):
+        task_of(compose_config(f"resume={replay}"))
