@@ -1,0 +1,41 @@
+"""The weights that ship (weights/macarons-cpu.pt, docs/weights.md) fit the cpu preset as it is
+now: a change of a models-config value or shape in conf/preset/cpu.yaml would leave them refused
+by task=evaluate, so it must come with retrained weights."""
+
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+from models.config import ModelsConfig
+from workers.networks import Networks
+
+ROOT = Path(__file__).resolve().parents[2]
+SHIPPED = ROOT / "weights" / "macarons-cpu.pt"
+
+
+def test_the_shipped_weights_fit_the_cpu_preset_and_are_small_fp16_plain_data():
+    assert SHIPPED.stat().st_size <= 10 * 1024 * 1024
+    raw = torch.load(SHIPPED, map_location="cpu", weights_only=True)
+    preset = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "preset" / "cpu.yaml"), resolve=True)
+    networks = Networks.load(SHIPPED, ModelsConfig.from_dict(preset["models"]), "cpu")
+    assert networks.metadata["preset"] == "cpu" and networks.metadata["track"] == "rgb"
+    fresh = Networks.fresh(ModelsConfig.from_dict(preset["models"]), 0)
+    # Trained: the depth network's weights differ from the fresh ones it started from.
+    trained, initial = networks.depth.state_dict(), fresh.depth.state_dict()
+    assert any(not torch.equal(trained[k], initial[k]) for k in trained if trained[k].is_floating_point())
+    # Parameters are fp16; buffers (batch-norm statistics, a few thousand values) stay fp32.
+    floats = [v for v in _tensors(raw) if v.is_floating_point()]
+    half = sum(v.numel() for v in floats if v.dtype == torch.float16)
+    assert half >= 0.99 * sum(v.numel() for v in floats)
+
+
+def _tensors(value):
+    if isinstance(value, torch.Tensor):
+        yield value
+    elif isinstance(value, dict):
+        for item in value.values():
+            yield from _tensors(item)
+    elif isinstance(value, (list, tuple)):
+        for item in value:
+            yield from _tensors(item)
