@@ -49,3 +49,18 @@ def make_run(folder):
 def snapshot(folder):
     """Every file under folder with its bytes (to show that a refused launch changed nothing)."""
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+class LocalLink:
+    """The learner as an explorer sees it, without Ray: always ready, version 0."""
+
+    def __init__(self, models):
+        from workers.networks import Networks
+
+        self.weights_dicts = Networks.fresh(models, 0).state_dicts()
+
+    def status(self):
+        return {"version": 0, "may_insert": True}
+
+    def weights(self):
+        return 0, self.weights_dicts

@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 from launch import EXIT_BAD_CONFIG, _plain, dispatch
 from launch_train import open_memory, plan_of
 
-from system_config import compose_config
+from system_config import LocalLink, compose_config
 
 
 def plan_for(run_dir, *overrides, task="train"):
@@ -36,21 +36,6 @@ def test_replay_of_a_memory_with_a_truncated_commit_table_stops_before_ray_namin
     err = capsys.readouterr().err
     assert str(table) in err and "checksum" in err and "Traceback" not in err
     assert not ray.is_initialized()
-
-
-class LocalLink:
-    """The learner as an explorer sees it, without Ray: always ready, version 0."""
-
-    def __init__(self, models):
-        from workers.networks import Networks
-
-        self.weights_dicts = Networks.fresh(models, 0).state_dicts()
-
-    def status(self):
-        return {"version": 0, "may_insert": True}
-
-    def weights(self):
-        return 0, self.weights_dicts
 
 
 def test_the_learner_replays_around_a_damaged_step_and_reports_it(tmp_path):

@@ -16,7 +16,7 @@ from launch_supervisor import RUN_STATE, write_run_state
 from launch_memory import memory_depths, open_memory
 from launch_train import plan_of, track_line
 
-from system_config import compose_config
+from system_config import LocalLink, compose_config
 
 
 def plan_for(tmp_path, *overrides, task="train"):
@@ -72,21 +72,6 @@ def test_a_checkpoint_of_another_track_is_refused_before_ray(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "'track'" in err and "latest.pt" in err and "'rgb'" in err
     assert not ray.is_initialized()
-
-
-class LocalLink:
-    """The learner as an explorer sees it, without Ray: always ready, version 0."""
-
-    def __init__(self, models):
-        from workers.networks import Networks
-
-        self.weights_dicts = Networks.fresh(models, 0).state_dicts()
-
-    def status(self):
-        return {"version": 0, "may_insert": True}
-
-    def weights(self):
-        return 0, self.weights_dicts
 
 
 def test_perfect_depth_run_end_to_end_without_ray(tmp_path):
