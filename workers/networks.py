@@ -62,16 +62,16 @@ class Networks:
         shapes = fit_problems(state_dicts, nets.state_dicts())
         settings = [] if metadata is None else config_differences(metadata.get("models"), asdict(config))
         if shapes or settings:
-            lines = []
+            # One line (a launch prints it and exits 2): the first differences of each kind.
+            parts = []
             for title, problems in (("models config", settings), ("state dicts", shapes)):
                 if problems:
-                    lines.append(f"{title}: {len(problems)} difference(s)")
-                    lines += [f"  {problem}" for problem in problems[:8]]
-                    lines += [f"  ... and {len(problems) - 8} more"] if len(problems) > 8 else []
+                    more = f"; and {len(problems) - 8} more" if len(problems) > 8 else ""
+                    parts.append(f"{title}: {len(problems)} difference(s): " + "; ".join(problems[:8]) + more)
             trained_for = "" if metadata is None else f" (trained for preset {metadata.get('preset')!r})"
             configured = f"the configured preset {preset!r}" if preset else "the configured models"
-            raise WeightsFileError(f"weights file {path}{trained_for} does not fit {configured}:\n  "
-                                   + "\n  ".join(lines))
+            raise WeightsFileError(f"weights file {path}{trained_for} does not fit {configured}: "
+                                   + " | ".join(parts))
         for name in NAMES:
             # load_state_dict copies into the fp32 parameters, so fp16 files come back as fp32.
             getattr(nets, name).load_state_dict(state_dicts[name])

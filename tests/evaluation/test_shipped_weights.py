@@ -39,3 +39,16 @@ def _tensors(value):
     elif isinstance(value, (list, tuple)):
         for item in value:
             yield from _tensors(item)
+
+
+def test_another_preset_refuses_them_in_one_line_naming_the_file_and_what_differs():
+    import pytest
+
+    from workers.weights_file import WeightsFileError
+
+    tiny = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "preset" / "tiny.yaml"), resolve=True)
+    with pytest.raises(WeightsFileError) as error:
+        Networks.load(SHIPPED, ModelsConfig.from_dict(tiny["models"]), "tiny")
+    message = str(error.value)
+    assert "\n" not in message and str(SHIPPED) in message
+    assert "'cpu'" in message and "'tiny'" in message and "shape" in message
