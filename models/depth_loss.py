@@ -125,21 +125,24 @@ def depth_loss(prediction: DepthPrediction, target_rgb: torch.Tensor, source_rgb
                                      ssim_weight).unflatten(0, source_rgb.shape[:2])
         # A constant margin breaks exact ties (flat sky) towards "no information".
         identity = unwarped.min(dim=1).values + 1e-5
+    if hint is not None:
+        hint_depth, hint_error = hint
+        hint_log_depth = hint_depth.log()
     for scale, disparity in enumerate(prediction.disparities):
         full = F.interpolate(disparity, size=(height, width), mode="bilinear",
                              align_corners=False)
         depth = disparity_to_depth(full, d_min, d_max, spacing)
         errors = reprojection_errors(depth, target_rgb, source_rgb, target_world_T_cam,
                                      source_world_T_cam, K, ssim_weight)
-        best = errors.min(dim=1).values
+        reprojected = errors.min(dim=1).values
+        best = reprojected
         if hint is not None:
-            hint_depth, hint_error = hint
-            follow = (hint_error < best).detach()
+            follow = (hint_error < reprojected).detach()
             if scale == 0:
                 hinted = float(follow.to(best.dtype).mean())
-            best = best + follow.to(best.dtype) * (depth.log() - hint_depth.log()).abs()[:, 0]
+            best = best + follow.to(best.dtype) * (depth.log() - hint_log_depth).abs()[:, 0]
         if automask:
-            keep = (errors.min(dim=1).values < identity).to(best.dtype).detach()
+            keep = (reprojected < identity).to(best.dtype).detach()
             photometric.append((best * keep).sum() / keep.sum().clamp_min(1.0))
         else:
             photometric.append(best.mean())

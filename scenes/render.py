@@ -195,14 +195,18 @@ class Renderer:
         K_bytes = np.ascontiguousarray(K, dtype=np.float64).tobytes()
         rays_cam = _camera_rays(height, width, K_bytes)
         light = self._face_light(world_T_cam[:3, 3])
-        hits, colour = self._shade(world_T_cam, rays_cam, light)
+        hits = self.geometry.intersect(world_T_cam[:3, 3], rays_cam @ world_T_cam[:3, :3].T)
         index = np.flatnonzero(hits.hit)
         depth = np.zeros(height * width, dtype=np.float32)
         # Camera-frame rays have z = 1, so the ray parameter is the z-depth.
         depth[index] = hits.t.take(index)
         if self.supersample > 1:
+            # All sub-pixel rays in one cast; the centre ray above only gives depth and mask.
             subpixel = _subpixel_rays(height, width, K_bytes, self.supersample)
-            colour = np.mean([self._shade(world_T_cam, rays, light)[1] for rays in subpixel], axis=0)
+            _, colour = self._shade(world_T_cam, subpixel.reshape(-1, 3), light)
+            colour = colour.reshape(subpixel.shape).mean(axis=0)
+        else:
+            colour = self._colour(hits, len(rays_cam), light)
         rgb = np.clip(colour + 0.5, 0, 255).astype(np.uint8)
         mask = np.zeros(height * width, dtype=bool)
         mask[index] = True
@@ -212,14 +216,18 @@ class Renderer:
     def _shade(self, world_T_cam: np.ndarray, rays_cam: np.ndarray, light: np.ndarray):
         """(hits, colour (N, 3) float32 in [0, 255]) of camera-frame rays (N, 3); sky where nothing is hit."""
         hits = self.geometry.intersect(world_T_cam[:3, 3], rays_cam @ world_T_cam[:3, :3].T)
+        return hits, self._colour(hits, len(rays_cam), light)
+
+    def _colour(self, hits, n_rays: int, light: np.ndarray) -> np.ndarray:
+        """(n_rays, 3) float32 colour in [0, 255] of cast rays; sky where nothing is hit."""
         index = np.flatnonzero(hits.hit)
         face = hits.face.take(index)
-        colour = np.empty((len(rays_cam), 3), dtype=np.float32)
+        colour = np.empty((n_rays, 3), dtype=np.float32)
         colour[:] = self.shading.sky_rgb
         if len(face):
             albedo = self._albedo(face, hits.bary_u.take(index), hits.bary_v.take(index))
             colour[index] = albedo * light.take(face)[:, None]
-        return hits, colour
+        return colour
 
     def hit_fractions(self, world_T_cams: np.ndarray, K: np.ndarray, height: int, width: int) -> np.ndarray:
         """(P,) share of pixels hitting non-ground geometry, for P poses (cheap: no colour)."""
