@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 
+from launch_processes import descendants
 from system_config import ROOT
 
 DRIVER = """
@@ -41,24 +42,13 @@ ray.shutdown()
 
 def process_tree(root: int) -> dict[int, str]:
     """pid -> command line of root and every process below it."""
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    parent = int(f.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            children.setdefault(parent, []).append(int(entry))
-    out, todo = {}, [root]
-    while todo:
-        pid = todo.pop()
+    out = {}
+    for pid in [root] + [p["pid"] for p in descendants(root)]:
         try:
             with open(f"/proc/{pid}/cmdline", "rb") as f:
                 out[pid] = f.read().replace(b"\0", b" ").decode(errors="replace").strip()
         except OSError:
             continue
-        todo += children.get(pid, [])
     return out
 
 
