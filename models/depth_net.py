@@ -120,7 +120,6 @@ class DepthNet(nn.Module):
                               (height, width), self.depths)
         costs = [cost]
         if self.cfg.photometric_cost:
-            # Plane points no source sees carry no evidence: the soft-argmin skips them.
             half_size = half.shape[-2:]
             target_half = F.interpolate(target_rgb, size=half_size, mode="area")
             source_half = F.interpolate(source_rgb.flatten(0, 1), size=half_size,
@@ -129,6 +128,7 @@ class DepthNet(nn.Module):
                                                   source_world_T_cam.to(pose_dtype), K.to(pose_dtype),
                                                   (height, width), self.depths, cost.shape[-2:])
             costs.append(rgb_cost)
+            # Plane points no source sees carry no evidence: the soft-argmin skips them.
             seen = seen | rgb_seen
         reduced, eighth, sixteenth, deepest = self.deep(target_quarter, torch.cat(costs, dim=1))
         logits = self.decoder((half, reduced, eighth, sixteenth, deepest), (height, width))
