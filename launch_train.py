@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -42,6 +42,24 @@ class SystemPlan:
 
 def _plain(node):
     return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+
+
+def checked_initial_weights(given: str, models, preset: str | None) -> Path:
+    """The absolute path of learner.initial_weights (as given, else relative to the repository),
+    refused before Ray starts when it is missing or does not fit the configured models."""
+    from workers.networks import Networks
+    from workers.weights_file import WeightsFileError
+
+    path = Path(given).expanduser()
+    if not path.is_absolute() and not path.exists():
+        path = Path(__file__).resolve().parent / path
+    if not path.is_file():
+        raise ConfigError("learner.initial_weights", f"no weights file at {given!r}")
+    try:
+        Networks.load(path, models, preset)
+    except WeightsFileError as error:
+        raise ConfigError("learner.initial_weights", str(error)) from error
+    return path.resolve()
 
 
 def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
@@ -101,6 +119,9 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
         raise ConfigError("fault", f"must be null or {{explorer: i, after_steps: s}}, got {fault!r}")
     settings = replay_settings(explorer, models, scenes.camera, learner_config.augmentation)
+    if learner_config.initial_weights is not None:
+        learner_config = replace(learner_config, initial_weights=str(
+            checked_initial_weights(learner_config.initial_weights, models, plain.get("preset_name"))))
     learner_spec = LearnerSpec(config=learner_config, settings=settings, memory=memory, memory_url=url,
                                run_dir=str(run_dir), seed=seed, stop_when_caught_up=(task == "replay"),
                                threads=threads["learner"])

@@ -136,6 +136,10 @@ class LearnerConfig:
       the explorers perceive the renderer's depth, so the depth network has nothing to learn
       for them: replay.depth is forced to 0 (it keeps its initial weights), and the run's
       updates go to occupancy and coverage only.
+    initial_weights: a weights file (workers/weights_file.py) or learner checkpoint the three
+      networks start from instead of a fresh initialisation; None: fresh networks and the cube
+      initialisation. A run that resumes from its own checkpoint ignores it. This is how the
+      shipped depth network rides along a perfect-depth run, and how a run fine-tunes weights.
     """
 
     replay: ReplayConfig
@@ -150,6 +154,7 @@ class LearnerConfig:
     initialisation: InitialisationConfig
     wait_s: float = 0.05
     track: str = "rgb"
+    initial_weights: str | None = None
 
     @classmethod
     def from_dict(cls, d, replay=None, track=None) -> "LearnerConfig":
@@ -162,7 +167,10 @@ class LearnerConfig:
             replay = ReplayConfig(depth=0, occupancy=replay.occupancy, coverage=replay.coverage)
         d = section_mapping(d, section)
         reject_unknown(d, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
-                     "checkpoint_every", "augmentation", "initialisation", "wait_s"), section)
+                     "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights"), section)
+        initial = d.get("initial_weights")
+        if initial is not None and (not isinstance(initial, str) or not initial.strip()):
+            raise ConfigError("learner.initial_weights", f"must be a path to a weights file or null, got {initial!r}")
         lr = _per_network(d.get("lr"), "learner.lr", {"depth": 1e-4, "occupancy": 1e-4, "coverage": 1e-4},
                           lambda m, k, s, v: _float(m, k, s, v, 0, open_low=True))
         batch = _per_network(d.get("batch"), "learner.batch", {"depth": 4, "occupancy": 1, "coverage": 1},
@@ -175,7 +183,8 @@ class LearnerConfig:
                    checkpoint_every=_int(d, "checkpoint_every", section, 100, 1),
                    augmentation=AugmentationConfig.from_dict(d.get("augmentation")),
                    initialisation=InitialisationConfig.from_dict(d.get("initialisation")),
-                   wait_s=_float(d, "wait_s", section, 0.05, 0, open_low=True), track=track)
+                   wait_s=_float(d, "wait_s", section, 0.05, 0, open_low=True), track=track,
+                   initial_weights=initial)
 
     @classmethod
     def from_cfg(cls, cfg: Any) -> "LearnerConfig":

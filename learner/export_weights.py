@@ -89,6 +89,8 @@ def export(checkpoint: str | Path, output: str | Path, config_path: str | Path |
             "version": int(state["version"]),
             "initialised": bool(state["initialised"]),
             "seed": int(state["seed"]),
+            # The weights file the run started from (learner.initial_weights), None: fresh.
+            "started_from": state.get("started_from"),
             "run": {key: plain[key] for key in RUN_KEYS if key in plain},
         },
         "exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),

@@ -67,6 +67,7 @@ class Learner:
         self.last_loss = {name: None for name in NETWORKS}
         self.version = 0
         self.initialised = False
+        self.started_from: str | None = None
         self.generator = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, 7]).generate_state(1)[0]))
         self.rng = np.random.default_rng([self.seed, 11])
 
@@ -111,6 +112,15 @@ class Learner:
             losses.append((float(occupancy_loss.detach()), float(cover.detach())))
         self.initialised = True
         return losses
+
+    def start_from(self, path: str | Path) -> None:
+        """Start the three networks from a weights file or checkpoint (learner.initial_weights)
+        instead of fresh weights and the cube initialisation; optimisers and counters stay fresh."""
+        loaded = Networks.load(path, self.settings.models)
+        for name in NETWORKS:
+            getattr(self.networks, name).load_state_dict(getattr(loaded, name).state_dict())
+        self.initialised = True
+        self.started_from = str(path)
 
     # ---- replay -----------------------------------------------------------------------------
     def _step(self, name: str, loss: torch.Tensor) -> None:
@@ -170,6 +180,7 @@ class Learner:
             # The training track, so that weights exported from this checkpoint say how they
             # were trained and a run of another track refuses to continue it (launch_train.py).
             "track": self.config.track,
+            "started_from": self.started_from,
             # Tensors and plain data only: checkpoints are read with weights_only=True.
             "rng": {"torch": torch.get_rng_state(), "generator": self.generator.get_state(),
                     "numpy": plain(self.rng.bit_generator.state), "python": plain(random.getstate())},
@@ -193,6 +204,7 @@ class Learner:
         self.updates = {name: int(state["updates"][name]) for name in NETWORKS}
         self.version = int(state["version"])
         self.initialised = bool(state["initialised"])
+        self.started_from = state.get("started_from")
         self.last_loss = dict(state["last_loss"])
         torch.set_rng_state(state["rng"]["torch"])
         self.generator.set_state(state["rng"]["generator"])

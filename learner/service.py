@@ -151,8 +151,11 @@ class LearnerService:
         if self.restored:
             self.learner.restore(self.checkpoint_dir / "latest.pt")
         else:
-            # Frozen replay keeps the weights as they are: no initialisation either.
-            if not spec.config.replay.frozen:
+            if spec.config.initial_weights is not None:
+                # Weights that were initialised (or trained) already: no cube initialisation.
+                self.learner.start_from(spec.config.initial_weights)
+            elif not spec.config.replay.frozen:
+                # Frozen replay keeps the weights as they are: no initialisation either.
                 self.learner.initialise()
             self.learner.save()
         # A restarted learner must not redraw the batches it already trained on.

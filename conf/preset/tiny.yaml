@@ -123,3 +123,5 @@ learner:
   augmentation: {brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.1, mirror_probability: 0.5,
                  rotation_probability: 0.5}
   initialisation: {iterations: 2, cubes: 3, surface_points: 500, proxies: 500, cameras: 3, lr: 1.0e-3}
+  # A weights file the networks start from instead (no cube initialisation); null: fresh.
+  initial_weights: null
