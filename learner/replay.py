@@ -174,12 +174,23 @@ def occupancy_replay_loss(net, batch: Batch, settings: ReplaySettings,
     return torch.stack(losses).mean() if losses else None
 
 
-def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: torch.Generator) -> torch.Tensor:
+def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings,
+                         generator: torch.Generator) -> torch.Tensor | None:
     """coverage_loss between the predicted gains of the step's cameras (current camera
-    first, then the n captured frames) and their pseudo-GT gains."""
+    first, then the n captured frames) and their pseudo-GT gains, over the items whose
+    gains are not all zero; None when no item has one.
+
+    An all-zero target teaches nothing: the loss is scale-free, so any non-negative
+    prediction scores exactly 1 with a zero gradient. In the five kept trajectories of a
+    15-minute perfect-depth cpu run, 44-75 % of the steps were such (50-82 % after step 20:
+    the camera flies where S_t already is); averaging them in only shrank the step of the
+    informative ones."""
     losses = []
     K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32))
     for i in range(batch.size):
+        target = np.asarray(batch.arrays["coverage_target"][i], dtype=np.float32)
+        if not np.any(target > 0):
+            continue
         augment = draw_scene_augmentation(settings, generator)
         # The proxies the frustum sampler can draw (the explorer stored exactly those).
         index = np.asarray(batch.ragged["coverage_index"].item(i), dtype=np.int64)
@@ -193,9 +204,8 @@ def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings, generator:
         occupancy = torch.from_numpy(np.asarray(batch.ragged["coverage_occupancy"].item(i), dtype=np.float32))
         gains = candidate_gains(net, proxies, occupancy, features, view_T_cameras, K, settings.height,
                                 settings.width, generator, max_depth=settings.sensor_range).gains
-        target = torch.from_numpy(np.asarray(batch.arrays["coverage_target"][i], dtype=np.float32))
-        losses.append(coverage_loss(gains[None], target[None]))
-    return torch.stack(losses).mean()
+        losses.append(coverage_loss(gains[None], torch.from_numpy(target)[None]))
+    return torch.stack(losses).mean() if losses else None
 
 
 LOSSES = {"depth": depth_replay_loss, "occupancy": occupancy_replay_loss, "coverage": coverage_replay_loss}

@@ -187,3 +187,44 @@ def test_occupancy_targets_follow_the_newest_carving_of_the_trajectory(tiny_memo
     last = sampler.read("occupancy", 0, 0, 2)
     np.testing.assert_array_equal(newest_occupancy_targets(store, last)[0], last.arrays["query_occupancy"][0])
     assert changed > 0          # the newest step did revise some earlier targets
+
+
+def test_coverage_items_with_all_zero_gains_are_left_out_of_the_loss(tiny_memory):
+    """The scale-free coverage loss of an all-zero target is 1 for any prediction, with a zero
+    gradient: such items are skipped, a batch of only them supervises nothing (None), and a
+    batch mixing both has exactly the loss of its informative items."""
+    from memory_store.batch import Batch
+    from models.config import ModelsConfig
+    from models.coverage_net import CoverageNet
+
+    _, settings, sampler, _ = _setup(tiny_memory)
+    net = CoverageNet(ModelsConfig.from_cfg(tiny_memory["plain"]).coverage)
+    batch = sampler.read("coverage", 0, 0, 1)
+    target = np.asarray(batch.arrays["coverage_target"][0], dtype=np.float32)
+    if not np.any(target > 0):
+        batch = with_arrays(batch, coverage_target=np.array([[0, 3, 5, 2, 7][:target.size]], dtype=np.float32))
+    zero = with_arrays(batch, coverage_target=np.zeros_like(batch.arrays["coverage_target"]))
+    assert coverage_replay_loss(net, zero, settings, torch.Generator().manual_seed(0)) is None
+
+    def stacked(*items):
+        arrays = {k: np.concatenate([np.asarray(b.arrays[k]) for b in items]) for k in items[0].arrays}
+        ragged = {}
+        for k, v in items[0].ragged.items():
+            parts = [b.ragged[k].item(0) for b in items]
+            splits = np.concatenate([[0], np.cumsum([len(p) for p in parts])]).astype(np.int64)
+            ragged[k] = type(v)(values=np.concatenate(parts), row_splits=splits)
+        from dataclasses import fields
+        ids = type(items[0].ids)(**{f.name: np.concatenate([getattr(b.ids, f.name) for b in items])
+                                    for f in fields(items[0].ids)})
+        return Batch(kind=items[0].kind, arrays=arrays, ragged=ragged, ids=ids)
+
+    alone = coverage_replay_loss(net, batch, settings, torch.Generator().manual_seed(3))
+    mixed = coverage_replay_loss(net, stacked(zero, batch, zero), settings, torch.Generator().manual_seed(3))
+    assert alone is not None and float(alone.detach()) > 0
+    assert torch.allclose(mixed, alone)
+    # The skipped items would have scored exactly 1 with no gradient: nothing lost.
+    from models.coverage_net import coverage_loss
+    predicted = torch.rand(1, target.size, requires_grad=True)
+    loss = coverage_loss(predicted, torch.zeros(1, target.size))
+    loss.backward()
+    assert float(loss) == pytest.approx(1.0) and float(predicted.grad.abs().max()) < 1e-6

@@ -93,6 +93,7 @@ def test_coverage_replay_from_the_rows_equals_replay_from_every_proxy(flown, aug
                               sensor_range=config.sensor_range, models=models, augmentation=augmentation)
     net = Networks.fresh(models, seed=3).coverage
     kinds = {"coverage": sampling_kinds(2)["coverage"]}
+    informative = 0
     with MemorySampler(store, kinds, prefetch_depth=0) as sampler:
         for step in range(len(result.records)):
             batch = sampler.read("coverage", 0, result.records[0].trajectory, step)
@@ -100,5 +101,10 @@ def test_coverage_replay_from_the_rows_equals_replay_from_every_proxy(flown, aug
                 stored = coverage_replay_loss(net, batch, settings, torch.Generator().manual_seed(seed))
                 every = coverage_replay_loss(net, _full(batch, captured), settings,
                                              torch.Generator().manual_seed(seed))
+                if not np.any(np.asarray(batch.arrays["coverage_target"]) > 0):
+                    assert stored is None and every is None      # all-zero gains supervise nothing
+                    continue
                 torch.testing.assert_close(stored, every, rtol=1e-5, atol=1e-6)
                 assert stored.item() > 0
+                informative += 1
+    assert informative >= 2
