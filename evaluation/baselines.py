@@ -60,10 +60,12 @@ class VolumetricInformationGain(Policy):
         for frame in observation.frames:
             self.grid.integrate(frame.depth, frame.world_T_cam, observation.K,
                                 self.sensor_range, self.ray_stride)
+        # Only the candidates that compete are scored (best_with_ties: unvisited first).
+        competing = np.isin(candidates, prefer_unvisited(candidates, observation.visited))
         scores = [self.grid.score(world_T_cam, observation.K, observation.height,
                                   observation.width, self.sensor_range, self.ray_stride)
-                  for world_T_cam in observation.candidate_world_T_cam]
-        return best_with_ties(candidates, np.asarray(scores), observation.visited, self.rng)
+                  for world_T_cam in observation.candidate_world_T_cam[competing]]
+        return best_with_ties(candidates[competing], np.asarray(scores), observation.visited, self.rng)
 
 
 class GreedyOracle(Policy):
@@ -86,11 +88,12 @@ class GreedyOracle(Policy):
     def choose(self, observation: Observation, candidates: np.ndarray) -> int:
         if observation.scene is None or observation.ground_truth is None:
             raise RuntimeError("the greedy oracle needs the scene and the coverage tracker")
+        competing = prefer_unvisited(candidates, observation.visited)
         gains = []
-        for candidate in candidates:
+        for candidate in competing:
             frame = observation.scene.render_pose(int(candidate))
             gains.append(observation.ground_truth.gain(frame.depth, frame.world_T_cam))
-        return best_with_ties(candidates, np.asarray(gains), observation.visited, self.rng)
+        return best_with_ties(competing, np.asarray(gains), observation.visited, self.rng)
 
 
 def make_policy(name: str, config: EvaluationConfig) -> Policy:

@@ -82,12 +82,22 @@ def prefer_unvisited(candidates: np.ndarray, visited: tuple[int, ...]) -> np.nda
 
 def best_with_ties(candidates: np.ndarray, scores: np.ndarray, visited: tuple[int, ...],
                    rng: np.random.Generator) -> int:
-    """The best-scoring candidate; ties go to unvisited ones, then to a seeded draw.
+    """The rule every scoring planner decides by (baselines and the learned planner alike):
+    only unvisited candidates compete while there is one (REFERENCE: unvisited neighbours
+    preferred); the best score wins, ties go to a seeded draw, and when no competitor scores
+    above zero the choice is a seeded draw among them, as a random walk would make.
 
-    When nothing scores above zero the choice is a random unvisited candidate,
-    as a random walk would make.
-    """
+    candidates (C,) and scores (C,) in the same order; scores of visited candidates are
+    ignored while an unvisited one exists (a policy may pass only the unvisited ones'). Never
+    returning to a visited pose while a fresh one is offered is what keeps a planner whose
+    scores have all gone to zero from oscillating between two poses."""
+    candidates = np.asarray(candidates, dtype=np.int64)
     scores = np.asarray(scores, dtype=np.float64)
-    top = candidates[scores >= scores.max()] if scores.max() > 0 else candidates
-    pool = prefer_unvisited(top, visited)
+    if candidates.shape != scores.shape:
+        raise ValueError(f"{len(candidates)} candidates for {len(scores)} scores")
+    fresh = ~np.isin(candidates, np.asarray(visited, dtype=np.int64))
+    competing = fresh if fresh.any() else np.ones(len(candidates), dtype=bool)
+    pool, pool_scores = candidates[competing], scores[competing]
+    if pool_scores.max() > 0:
+        pool = pool[pool_scores >= pool_scores.max()]
     return int(rng.choice(pool))
