@@ -273,6 +273,57 @@ def plot_curves(path: Path, scene_name: str, trajectories: Sequence[Trajectory],
     plt.close(figure)
 
 
+def summary_curves(trajectories: Sequence[Trajectory], policies: Sequence[str]) -> dict:
+    """Per policy: the coverage curve averaged over scenes for each start number, then its
+    mean and standard deviation over the start numbers: {"mean": (steps+1,), "std": (steps+1,),
+    "starts": n, "scenes": m}. Start number k is the same pose for every policy of a scene, so
+    the band is the spread over starts, as in the paper's coverage figure."""
+    curves = {}
+    for policy in policies:
+        runs = [t for t in trajectories if t.policy == policy]
+        if not runs:
+            continue
+        by_start: dict[int, list] = {}
+        for run in runs:
+            by_start.setdefault(run.start_number, []).append(np.asarray(run.coverage, dtype=np.float64))
+        per_start = np.array([np.mean(by_start[k], axis=0) for k in sorted(by_start)])
+        curves[policy] = {"mean": per_start.mean(axis=0), "std": per_start.std(axis=0),
+                          "starts": len(by_start), "scenes": len({run.scene_name for run in runs})}
+    return curves
+
+
+def plot_summary(path: Path, trajectories: Sequence[Trajectory], policies: Sequence[str]) -> None:
+    """Mean coverage against NBV step per policy over every scene, with a band of one standard
+    deviation over starts (summary_curves)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = summary_curves(trajectories, policies)
+    figure, axes = plt.subplots(figsize=(7, 4.5), dpi=100)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for number, policy in enumerate(policies):
+        if policy not in curves:
+            continue
+        entry, colour = curves[policy], colours[number % len(colours)]
+        steps = np.arange(len(entry["mean"]))
+        axes.fill_between(steps, entry["mean"] - entry["std"], entry["mean"] + entry["std"],
+                          color=colour, alpha=0.15, linewidth=0)
+        axes.plot(steps, entry["mean"], color=colour, linewidth=2.0,
+                  label=f"{policy} (AUC {float(entry['mean'].mean()):.3f})")
+    scenes = max((entry["scenes"] for entry in curves.values()), default=0)
+    starts = max((entry["starts"] for entry in curves.values()), default=0)
+    axes.set_xlabel("NBV step")
+    axes.set_ylabel("surface coverage")
+    axes.set_ylim(0, 1)
+    axes.set_title(f"mean over {scenes} scene(s); band: +- 1 std over {starts} start(s)")
+    axes.grid(alpha=0.3)
+    axes.legend(loc="lower right")
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+
+
 def results_line(trajectory: Trajectory) -> dict:
     """One trajectory's line of results.json; the learned planners' add their diagnostics."""
     line = {"scene": trajectory.scene_name, "policy": trajectory.policy,
@@ -287,7 +338,8 @@ def results_line(trajectory: Trajectory) -> dict:
 
 def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: EvaluationConfig,
                   scene_descriptions: dict) -> dict:
-    """results.json, results.md and coverage_<scene>.png in run_dir; returns the paths."""
+    """results.json, results.md, coverage_<scene>.png and coverage_summary.png (every scene)
+    in run_dir; returns the paths."""
     run_dir.mkdir(parents=True, exist_ok=True)
     from evaluation.learned_weights import learned_policies, learning_gains
 
@@ -316,4 +368,6 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
         path = run_dir / f"coverage_{safe_name(scene_name)}.png"
         plot_curves(path, scene_name, trajectories, config.policies)
         curve_paths.append(path)
-    return {"results": results_path, "table": table_path, "curves": curve_paths}
+    summary_path = run_dir / "coverage_summary.png"
+    plot_summary(summary_path, trajectories, config.policies)
+    return {"results": results_path, "table": table_path, "curves": curve_paths, "summary": summary_path}
