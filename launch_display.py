@@ -1,9 +1,11 @@
 """The live display of a training run (rich, on a terminal): a row per explorer with the
 learning diagnostics of its trajectory in flight, the learner's line, and what the memory holds
-(MemorySize re-reads it at a bounded rate)."""
+(MemorySize re-reads it at a bounded rate). When stdout is not a terminal (a log file, CI, nohup,
+a batch scheduler), Heartbeat prints one plain line at most every 30 s instead."""
 
 from __future__ import annotations
 
+import sys
 import time
 
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
@@ -101,3 +103,40 @@ def explorer_table(progress: dict):
                       str(p.get("finished")),
                       *("-" if diagnostics.get(key) is None else f"{diagnostics[key]:.3f}" for key in DIAGNOSTIC_KEYS))
     return table
+
+
+def heartbeat_line(progress: dict, status: dict, memory: dict | None, elapsed_s: float) -> str:
+    """One plain line: elapsed time, each explorer's scene, trajectory and step, the learner's
+    updates and weights version, what the memory holds."""
+    minutes, seconds = divmod(int(elapsed_s), 60)
+    explorers = "; ".join(f"{i}: {p.get('scene')} trajectory {p.get('trajectory')} step {p.get('step')}"
+                          for i, p in sorted(progress.items())) or "starting"
+    updates = status.get("updates") or {}
+    line = (f"[{minutes:d}:{seconds:02d}] explorers {explorers} | learner updates "
+            f"{', '.join(f'{k} {v}' for k, v in updates.items()) or '-'}, weights version {status.get('version')}")
+    if memory is not None:
+        line += (f" | memory {memory['committed_steps']} steps in {memory['trajectories']} trajectories, "
+                 f"{memory['bytes'] / 2**20:.1f} MiB")
+    return line
+
+
+class Heartbeat:
+    """The display of a run whose stdout is not a terminal: heartbeat_line at most every
+    every_s seconds (the first at the first update), flushed, so that `python launch.py > log`
+    shows the run moving long before its first trajectory ends."""
+
+    def __init__(self, enabled: bool, every_s: float = 30.0, stream=None, clock=time.monotonic):
+        self.enabled, self.every_s, self.clock = enabled, float(every_s), clock
+        self.stream = sys.stdout if stream is None else stream
+        self.began = clock()
+        self.last = -float("inf")
+
+    def due(self) -> bool:
+        return self.enabled and self.clock() - self.last >= self.every_s
+
+    def update(self, progress: dict, status: dict, memory: dict | None = None) -> None:
+        if not self.due():
+            return
+        now = self.clock()
+        self.last = now
+        print(heartbeat_line(progress, status, memory, now - self.began), file=self.stream, flush=True)

@@ -20,7 +20,7 @@ import ray
 from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError
 
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
-from launch_display import Display, MemorySize
+from launch_display import Display, Heartbeat, MemorySize
 from launch_signals import sigterm_stops
 
 # The learning diagnostics (ground truth, logged, never trained on) close each row.
@@ -216,12 +216,15 @@ class Supervisor:
         """Poll until the run ends by itself; returns the reason."""
         plan = self.plan
         display = Display(plan.progress and sys.stdout.isatty())
+        heartbeat = Heartbeat(not display.enabled)
         with display:
             while True:
                 self._watch_runs(explorers, runs, plan.budget.trajectories)
                 self._poll(learner, explorers)
                 display.update(self.progress, self.status, self.trajectories,
                                self.memory_size.get() if display.enabled else None)
+                if heartbeat.due():
+                    heartbeat.update(self.progress, self.status, self.memory_size.get())
                 if self.status.get("error"):
                     raise RuntimeError(f"the learner failed: {self.status['error']}")
                 if self.task == "train" and not runs:

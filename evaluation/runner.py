@@ -188,7 +188,9 @@ def evaluate(scenes: Sequence, config: EvaluationConfig,
         start_poses(scene, config.n_starts)
     total = len(scenes) * config.n_starts * len(config.policies) * config.steps
     results: list[Trajectory] = []
-    with _progress(config.progress, total) as advance:
+    count = len(scenes) * config.n_starts * len(config.policies)
+    progress = _progress(config.progress, total)
+    with progress as advance:
         for scene_number, scene in enumerate(scenes):
             points = ground_truth_points(scene, config, scene_number)
             for start_number, start in enumerate(start_poses(scene, config.n_starts)):
@@ -199,22 +201,47 @@ def evaluate(scenes: Sequence, config: EvaluationConfig,
                                                 int(start), config, seed, start_number,
                                                 on_step=advance)
                     results.append(trajectory)
+                    progress.finished(trajectory, len(results), count)
                     if on_trajectory is not None:
                         on_trajectory(trajectory, scene, points)
     return results
 
 
 class _progress:
-    """A rich progress bar over NBV steps, or nothing when disabled."""
+    """Progress over NBV steps: a rich bar on a terminal; when stdout is not one (a log file,
+    CI, nohup), one plain line per finished trajectory and a heartbeat line at most every
+    HEARTBEAT_S seconds; nothing when disabled."""
 
-    def __init__(self, enabled: bool, total: int):
+    HEARTBEAT_S = 30.0
+
+    def __init__(self, enabled: bool, total: int, stream=None, clock=time.monotonic):
+        import sys
+
+        self.stream = sys.stdout if stream is None else stream
         self.enabled = enabled
+        self.plain = enabled and not (hasattr(self.stream, "isatty") and self.stream.isatty())
         self.total = total
         self.bar = None
         self.task = None
+        self.clock = clock
+        self.began = clock()
+        self.last_beat = self.began
+        self.done = 0
+        self.description = ""
+
+    def _print(self, text: str) -> None:
+        minutes, seconds = divmod(int(self.clock() - self.began), 60)
+        print(f"[{minutes:d}:{seconds:02d}] {text}", file=self.stream, flush=True)
+
+    def finished(self, trajectory: "Trajectory", number: int, count: int) -> None:
+        """One line per finished trajectory (plain mode only)."""
+        if self.plain:
+            self._print(f"trajectory {number}/{count} {trajectory.scene_name} / {trajectory.policy} / start "
+                        f"{trajectory.start_number}: AUC {trajectory.auc:.3f}, final coverage "
+                        f"{float(trajectory.coverage[-1]):.3f}, {trajectory.seconds:.0f} s")
 
     def __enter__(self):
-        if self.enabled:
+        if self.enabled and not self.plain:
             from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                        TimeElapsedColumn, TimeRemainingColumn)
             self.bar = Progress(TextColumn("{task.description}"), BarColumn(),
@@ -225,6 +252,15 @@ class _progress:
         return self.advance
 
     def advance(self, description: str | None = None):
+        if self.plain:
+            if description is not None:
+                self.description = description
+            else:
+                self.done += 1
+            if self.clock() - self.last_beat >= self.HEARTBEAT_S:
+                self.last_beat = self.clock()
+                self._print(f"{self.description}: {self.done}/{self.total} NBV steps of the evaluation done")
+            return
         if self.bar is None:
             return
         if description is not None:

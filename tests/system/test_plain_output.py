@@ -1,0 +1,62 @@
+"""When stdout is not a terminal, training and evaluation print plain lines: one per finished
+trajectory, and a heartbeat at most every 30 s (launch_display.Heartbeat, evaluation.runner)."""
+
+import io
+
+import numpy as np
+
+from evaluation.runner import Trajectory, _progress
+from launch_display import Heartbeat, heartbeat_line
+
+
+class Clock:
+    def __init__(self):
+        self.now = 1000.0
+
+    def __call__(self):
+        return self.now
+
+
+PROGRESS = {0: {"scene": "castle_0", "trajectory": 2, "step": 41}, 1: {"scene": "temple_1", "trajectory": 1, "step": 7}}
+STATUS = {"updates": {"depth": 10, "occupancy": 4, "coverage": 16}, "version": 3}
+MEMORY = {"committed_steps": 148, "trajectories": 4, "inserted_steps": 148, "bytes": 3 * 2**20}
+
+
+def test_the_heartbeat_line_says_steps_updates_version_and_memory():
+    line = heartbeat_line(PROGRESS, STATUS, MEMORY, 95.0)
+    assert line.startswith("[1:35] ")
+    assert "0: castle_0 trajectory 2 step 41; 1: temple_1 trajectory 1 step 7" in line
+    assert "depth 10, occupancy 4, coverage 16, weights version 3" in line
+    assert "memory 148 steps in 4 trajectories, 3.0 MiB" in line
+
+
+def test_a_heartbeat_at_most_every_30_seconds():
+    clock, stream = Clock(), io.StringIO()
+    beat = Heartbeat(True, 30.0, stream, clock)
+    for dt in (0, 10, 19.9, 0.2, 29.8, 0.3):      # at 0, 30.1 and 60.2 s since the first
+        clock.now += dt
+        beat.update(PROGRESS, STATUS, MEMORY)
+    lines = stream.getvalue().splitlines()
+    assert [line.split("]")[0] for line in lines] == ["[0:00", "[0:30", "[1:00"]
+    silent = io.StringIO()
+    Heartbeat(False, 30.0, silent, clock).update(PROGRESS, STATUS, MEMORY)
+    assert silent.getvalue() == ""
+
+
+def test_evaluation_prints_a_line_per_trajectory_and_heartbeats_when_not_a_terminal():
+    clock, stream = Clock(), io.StringIO()
+    progress = _progress(True, total=20, stream=stream, clock=clock)
+    coverage = np.linspace(0.1, 0.7, 11)
+    trajectory = Trajectory("fortress", "volumetric", 2, 77, 0, np.zeros((1, 4, 4)), np.ones(1, bool),
+                            np.zeros(1, int), np.arange(11), coverage, float(coverage.mean()), 12.4)
+    with progress as advance:
+        advance(description="fortress / volumetric / start 2")
+        for _ in range(10):
+            clock.now += 4.0                            # a heartbeat once 30 s have passed
+            advance()
+        progress.finished(trajectory, 3, 40)
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == "[0:32] fortress / volumetric / start 2: 8/20 NBV steps of the evaluation done"
+    assert lines[1] == ("[0:40] trajectory 3/40 fortress / volumetric / start 2: AUC 0.400, "
+                        "final coverage 0.700, 12 s")
+    assert len(lines) == 2
