@@ -165,8 +165,10 @@ class Supervisor:
 
         began = time.monotonic()
         with sigterm_stops() as signals:
-            # Constructor arguments held here for the whole run, so restarts can re-read them.
-            self._specs = (ray.put(self.plan.learner), ray.put(self.plan.explorer))
+            # The specs go by value (a few KB, inlined in each actor's creation task, which Ray
+            # keeps to restart it). Put in the object store and passed as references, they made
+            # Ray warn that a restart may fail once the reference is gone (ray-project/ray#53727).
+            self._specs = (self.plan.learner, self.plan.explorer)
             learner = remote_learner(self._specs[0])
             explorers, runs = {}, {}
             try:

@@ -10,6 +10,7 @@ shows progress, writes metrics and a summary, and shuts Ray down (also between t
 from __future__ import annotations
 
 import json
+import logging
 import os
 import threading
 from dataclasses import dataclass, replace
@@ -33,6 +34,7 @@ class SystemPlan:
     budget: object
     ray_address: str | None
     ray_cpus: int | None
+    ray_log_to_console: bool = False
     poll_s: float
     progress: bool
     resumed: bool
@@ -97,6 +99,9 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     budget = BudgetConfig.from_dict(plain.get("budget"))
     train = dict(plain.get("train") or {})
     ray_section = dict(plain.get("ray") or {})
+    log_to_console = ray_section.get("log_to_console", False)
+    if not isinstance(log_to_console, bool):
+        raise ConfigError("ray.log_to_console", f"must be true or false, got {log_to_console!r}")
     cpus = ray_section.get("num_cpus")
     if cpus is not None and (isinstance(cpus, bool) or not isinstance(cpus, int) or cpus < 1):
         raise ConfigError("ray.num_cpus", f"must be an integer >= 1 or null, got {cpus!r}")
@@ -131,6 +136,7 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                                  profile_dir=ray_section.get("profile_dir"), diagnostics=diagnostics)
     return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
+                      ray_log_to_console=log_to_console,
                       poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
                       resumed=resumed, track=explorer.track)
 
@@ -265,9 +271,10 @@ def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, state, checkp
 
         before_ray = descendants(os.getpid())
     if owned and plan.ray_address:
-        ray.init(address=plan.ray_address, include_dashboard=False)
+        ray.init(address=plan.ray_address, include_dashboard=False, configure_logging=plan.ray_log_to_console)
     elif owned:
-        start_local_ray(plan.ray_cpus or os.cpu_count())
+        start_local_ray(plan.ray_cpus or os.cpu_count(), configure_logging=plan.ray_log_to_console)
+    ray_log = ray_log_file(plan.run_dir) if owned else None
     # Its processes are recorded in the run folder, so that a launch after a crash of this
     # driver can stop what it left.
     processes = None
@@ -283,15 +290,40 @@ def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, state, checkp
     finally:
         if owned:
             ray.shutdown()
+        if ray_log is not None:
+            logging.getLogger("ray").removeHandler(ray_log)
+            ray_log.close()
         if processes is not None:
             processes.remove()
     return _finish(summary, plan, store, inserted_before)
 
 
+def ray_log_file(run_dir: Path) -> logging.Handler:
+    """Ray's own log lines of the driver (its "ray" logger: cluster start, warnings) go to
+    <run_dir>/logs/ray.log instead of the console, which keeps the run's own lines; Ray was
+    started with configure_logging off, so it printed none (ray.log_to_console=true keeps them on
+    the console as well). Returns the handler, removed when the run ends (the next job of a
+    sweep writes its own folder's)."""
+    import ray
+
+    folder = Path(run_dir) / "logs"
+    folder.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(folder / "ray.log")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logger = logging.getLogger("ray")
+    logger.addHandler(handler)
+    if logger.level == logging.NOTSET or logger.level > logging.INFO:
+        logger.setLevel(logging.INFO)
+    context = ray.get_runtime_context()
+    logger.info("Ray %s, node %s, gcs %s (session %s)", ray.__version__, ray.util.get_node_ip_address(),
+                context.gcs_address, getattr(ray._private.worker.global_worker.node, "session_name", "?"))
+    return handler
+
+
 LOOPBACK = "127.0.0.1"
 
 
-def start_local_ray(num_cpus: int) -> None:
+def start_local_ray(num_cpus: int, configure_logging: bool = True) -> None:
     """Start the run's own Ray on this machine (ray.address null), every server of it bound to
     the loopback interface: the GCS, the raylet (node and object managers), the driver's and
     the workers' core workers, the dashboard and runtime-env agents. Another host reaches none
@@ -310,6 +342,7 @@ def start_local_ray(num_cpus: int) -> None:
         # on this machine points at. Ray's own metrics are not used here; collecting them
         # costs its agents CPU beside the explorers.
         ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, dashboard_host=LOOPBACK,
+                 configure_logging=configure_logging,
                  _node_ip_address=LOOPBACK, _system_config={"enable_metrics_collection": False})
     finally:
         ray_constants.ENABLE_RAY_CLUSTER = switch

@@ -35,6 +35,8 @@ ray:
   learner_threads: null
   # A folder: each explorer actor writes a CPU profile (cProfile, thread time) of its flight there.
   profile_dir: null
+  # Ray's own log lines (its start, its warnings) go to <run_dir>/logs/ray.log; true: also to the console.
+  log_to_console: false
 
 hydra:
   job:

@@ -218,6 +218,14 @@ def test_a_two_job_sweep_runs_both(tmp_path):
                           "replay.depth=0,1", "replay.occupancy=0", "replay.coverage=0", "ray.num_cpus=2",
                           f"hydra.sweep.dir={tmp_path}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-3000:]
+    # Actor specs go by value: Ray has no reference argument to warn about (ray-project/ray#53727).
+    assert "constructor arguments in the object store" not in run.stdout + run.stderr
+    # stdout is not a terminal: the heartbeat says where the run is before any trajectory ends.
+    assert "[0:00] explorers " in run.stdout and "weights version" in run.stdout
+    # Ray's own lines go to each job's logs/ray.log, not to the console.
+    assert "Started a local Ray instance" not in run.stdout + run.stderr
+    for job in (0, 1):
+        assert "INFO ray" in (tmp_path / str(job) / "logs" / "ray.log").read_text()
     summaries = {json.loads((tmp_path / str(job) / "summary.json").read_text())["learner"]["updates"]["depth"]
                  for job in (0, 1)}
     assert summaries == {0, 2}
