@@ -83,3 +83,36 @@ def test_greendelta_is_exact_and_helps_on_correlated_colours(tmp_path):
     assert read_frames(MemoryStore.open(tmp_path / "m.zarr"), 0, 0, "rgb", 0, 3).tobytes() == frames.tobytes()
     with pytest.raises(ValueError, match="greendelta"):
         ArraySpec("x", "frame", (6, 8), "uint8", Codec(predictor="greendelta"))
+
+
+def test_a_plain_zarr_reader_opens_arrays_of_the_project_codecs_without_importing_it(tmp_path):
+    """The codecs are registered through zarr's entry points (pyproject.toml): a Python that only
+    imports zarr reads a memory's predictor-coded arrays, and finds the classes by name."""
+    import subprocess
+    import sys
+
+    import zarr
+    from zarr.codecs import BytesCodec
+
+    from memory_store.codecs import BitDeltaCodec, GreenDeltaCodec
+
+    rng = np.random.default_rng(3)
+    depth = rng.random((4, 9, 16)).astype(np.float16)
+    rgb = rng.integers(0, 256, size=(2, 3, 9, 16), dtype=np.uint8)
+    group = zarr.open_group(tmp_path / "memory.zarr", mode="w")
+    group.create_array("depth", shape=depth.shape, dtype=depth.dtype, chunks=(2, 9, 16),
+                       filters=[BitDeltaCodec(axis=-1)], serializer=BytesCodec(), compressors=None)[:] = depth
+    group.create_array("rgb", shape=rgb.shape, dtype=rgb.dtype, chunks=(1, 3, 9, 16),
+                       filters=[GreenDeltaCodec(channel_axis=1)], serializer=BytesCodec(), compressors=None)[:] = rgb
+    np.save(tmp_path / "depth.npy", depth)
+    np.save(tmp_path / "rgb.npy", rgb)
+    reader = (
+        "import sys, numpy as np, zarr\n"
+        f"g = zarr.open_group({str(tmp_path / 'memory.zarr')!r}, mode='r')\n"
+        f"assert np.array_equal(g['depth'][:], np.load({str(tmp_path / 'depth.npy')!r}))\n"
+        f"assert np.array_equal(g['rgb'][:], np.load({str(tmp_path / 'rgb.npy')!r}))\n"
+        "print(sorted(type(c).__name__ for c in g['depth'].metadata.codecs + g['rgb'].metadata.codecs))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", reader], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "BitDeltaCodec" in done.stdout and "GreenDeltaCodec" in done.stdout
