@@ -9,6 +9,7 @@ and a non-zero exit status, before any scene is loaded.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -78,9 +79,21 @@ def evaluate_task(cfg: DictConfig, overrides=None) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
+    workers = plain.get("workers")
+    if workers is None:
+        workers = os.cpu_count() or 1           # evaluation's default: every core
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError("workers", f"must be an integer >= 1 (evaluation workers) or null (every core), "
+                                     f"got {workers!r}")
     from evaluation.task import run_task
 
-    run_task(scenes_config, config, run_dir)
+    if workers == 1:
+        run_task(scenes_config, config, run_dir)
+    else:
+        from launch_evaluate import fly_on_ray
+
+        print(f"evaluation over {workers} Ray actors", flush=True)
+        run_task(scenes_config, config, run_dir, fly=fly_on_ray(workers, run_dir))
 
 
 # The objective of the last training job (mean ground-truth AUC of its last trajectories),

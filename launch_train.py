@@ -34,12 +34,12 @@ class SystemPlan:
     budget: object
     ray_address: str | None
     ray_cpus: int | None
-    ray_log_to_console: bool = False
     poll_s: float
     progress: bool
     resumed: bool
     # The training track (workers.config.TRACKS): "rgb", or the "perfect_depth" ablation.
     track: str = "rgb"
+    ray_log_to_console: bool = False
 
 
 def _plain(node):
@@ -77,6 +77,8 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     from workers.service import ExplorerSpec
 
     workers = plain.get("workers")
+    if workers is None:
+        workers = 1                      # training's default: one explorer
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < (1 if task == "train" else 0):
         raise ConfigError("workers", f"must be an integer >= 1 (explorers to run), got {workers!r}")
     seed = plain.get("seed", 0)

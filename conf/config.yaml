@@ -1,5 +1,6 @@
 # Top-level settings. `workers` is a plain key (not a group) so that
-# `python launch.py workers=4` works (REFERENCE.md, Hydra facts).
+# `python launch.py workers=4` works (REFERENCE.md, Hydra facts). task=train: explorers (null: 1);
+# task=evaluate: Ray actors the trajectories are spread over (null: every core).
 defaults:
   - preset: cpu
   - scene: procedural
@@ -8,7 +9,7 @@ defaults:
   - replay: paper
   - _self_
 
-workers: 1
+workers: null
 seed: 0
 # Training track: `rgb` (MACARONS: depth from the depth network, RGB images only) or the
 # ablation `perfect_depth` (the paper's MACARONS-NBV setting: explorers perceive the renderer's

@@ -189,7 +189,7 @@ def evaluate(scenes: Sequence, config: EvaluationConfig,
     total = len(scenes) * config.n_starts * len(config.policies) * config.steps
     results: list[Trajectory] = []
     count = len(scenes) * config.n_starts * len(config.policies)
-    progress = _progress(config.progress, total)
+    progress = Progress(config.progress, total)
     with progress as advance:
         for scene_number, scene in enumerate(scenes):
             points = ground_truth_points(scene, config, scene_number)
@@ -207,10 +207,10 @@ def evaluate(scenes: Sequence, config: EvaluationConfig,
     return results
 
 
-class _progress:
-    """Progress over NBV steps: a rich bar on a terminal; when stdout is not one (a log file,
-    CI, nohup), one plain line per finished trajectory and a heartbeat line at most every
-    HEARTBEAT_S seconds; nothing when disabled."""
+class Progress:
+    """Progress over NBV steps: a rich bar on a terminal (when enabled); when stdout is not a
+    terminal (a log file, CI, nohup), one plain line per finished trajectory and a heartbeat
+    line at most every HEARTBEAT_S seconds, enabled or not."""
 
     HEARTBEAT_S = 30.0
 
@@ -219,7 +219,9 @@ class _progress:
 
         self.stream = sys.stdout if stream is None else stream
         self.enabled = enabled
-        self.plain = enabled and not (hasattr(self.stream, "isatty") and self.stream.isatty())
+        # Plain lines whenever stdout is not a terminal (a log must show the run moving);
+        # `enabled` (evaluation.progress) switches the terminal's live bar.
+        self.plain = not (hasattr(self.stream, "isatty") and self.stream.isatty())
         self.total = total
         self.bar = None
         self.task = None
@@ -239,6 +241,23 @@ class _progress:
             self._print(f"trajectory {number}/{count} {trajectory.scene_name} / {trajectory.policy} / start "
                         f"{trajectory.start_number}: AUC {trajectory.auc:.3f}, final coverage "
                         f"{float(trajectory.coverage[-1]):.3f}, {trajectory.seconds:.0f} s")
+
+    def beat(self, trajectories_done: int, trajectories: int) -> None:
+        """The heartbeat of trajectories flown elsewhere (plain mode, at most every HEARTBEAT_S)."""
+        if self.plain and self.clock() - self.last_beat >= self.HEARTBEAT_S:
+            self.last_beat = self.clock()
+            self._print(f"{trajectories_done}/{trajectories} trajectories, {self.done}/{self.total} NBV steps "
+                        f"of the evaluation done")
+
+    def trajectory_done(self, steps: int, description: str) -> None:
+        """A trajectory flown elsewhere (a Ray actor) finished: its steps all at once."""
+        self.description = description
+        if self.plain:
+            self.done += steps
+            return
+        if self.bar is not None:
+            self.bar.update(self.task, description=description)
+            self.bar.advance(self.task, steps)
 
     def __enter__(self):
         if self.enabled and not self.plain:
@@ -272,3 +291,4 @@ class _progress:
         if self.bar is not None:
             self.bar.stop()
         return False
+

@@ -1,6 +1,7 @@
-"""The `task=evaluate` body: load scenes, fly every policy, write every output.
+"""The `task=evaluate` body: fly every (scene, start, policy) item, write every output.
 
-launch.py only composes and validates the config, then calls ``run``.
+launch.py only composes and validates the config, then calls ``run_task`` (with the Ray actors
+of launch_evaluate.py as its `fly` when workers > 1).
 """
 
 from __future__ import annotations
@@ -8,11 +9,10 @@ from __future__ import annotations
 import sys
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
-from typing import Sequence
 
 from evaluation.config import EvaluationConfig
-from evaluation.reports import write_reports, write_trajectory
-from evaluation.runner import Trajectory, evaluate
+from evaluation.reports import write_reports
+from evaluation.runner import Trajectory
 
 
 def scene_record(scene) -> dict:
@@ -26,36 +26,48 @@ def scene_record(scene) -> dict:
     return record
 
 
-def run(scenes: Sequence, config: EvaluationConfig, run_dir: Path,
-        stream=sys.stdout) -> tuple[list[Trajectory], dict]:
-    """Evaluate config.policies on the scenes; write into run_dir:
-    trajectories/*.json (one per run, as it finishes), results.json,
-    results.md and coverage_<scene>.png. Returns the trajectories and paths."""
-    run_dir = Path(run_dir)
-    folder = run_dir / "trajectories"
-    records = {scene.name: scene_record(scene) for scene in scenes}
+def fly_in_process(scenes_config, config: EvaluationConfig, folder: Path, items, progress) -> list:
+    """Fly every item in this process, in order (workers=1); returns their ItemResults."""
+    from evaluation.worker import EvaluationWorker
 
-    def keep(trajectory: Trajectory, scene, points) -> None:
-        if config.write_trajectories:
-            write_trajectory(folder, trajectory, scene, config, len(points),
-                             scene_entry=records[scene.name])
+    worker = EvaluationWorker(scenes_config, config, folder)
+    results = []
+    with progress as advance:
+        for item in items:
+            advance(description=f"{scenes_config.scenes[item.scene_number].name} / {item.policy} / "
+                                f"start {item.start_number}")
+            results.append(worker.run(item, on_step=advance))
+            progress.finished(results[-1].trajectory, len(results), len(items))
+    return results
 
+
+def run_task(scenes_config, config: EvaluationConfig, run_dir: Path, stream=sys.stdout,
+             fly=fly_in_process) -> tuple[list[Trajectory], dict]:
+    """Evaluate config.policies on the configured scenes; write into run_dir:
+    trajectories/*.json (one per run, as it finishes), results.json, results.md,
+    coverage_<scene>.png and coverage_summary.png. Returns the trajectories and paths.
+
+    fly(scenes_config, config, folder, items, progress) flies the items (evaluation.worker)
+    and returns their ItemResults in any order: fly_in_process, or launch_evaluate's Ray
+    actors for workers > 1. The results are put back in the serial order."""
     from evaluation.learned_weights import announcements
+    from evaluation.runner import Progress
+    from evaluation.worker import evaluation_items
 
+    run_dir = Path(run_dir)
     for line in announcements(config):
         print(line, file=stream)
-    trajectories = evaluate(scenes, config, on_trajectory=keep)
+    print(f"{len(scenes_config.scenes)} scene(s), {config.n_starts} start(s), {len(config.policies)} "
+          f"policies", file=stream)
+    items = evaluation_items(len(scenes_config.scenes), config)
+    progress = Progress(config.progress, len(items) * config.steps, stream=stream)
+    results = sorted(fly(scenes_config, config, run_dir / "trajectories", items, progress),
+                     key=lambda result: result.item.order)
+    if [r.item.order for r in results] != list(range(len(items))):
+        raise RuntimeError(f"{len(results)} trajectories came back for {len(items)} asked")
+    trajectories = [result.trajectory for result in results]
+    records = {result.trajectory.scene_name: result.scene_record for result in results}
     paths = write_reports(run_dir, trajectories, config, records)
     print(paths["table"].read_text(), file=stream)
     print(f"results in {run_dir}", file=stream)
     return trajectories, paths
-
-
-def run_task(scenes_config, config: EvaluationConfig, run_dir: Path,
-             stream=sys.stdout) -> tuple[list[Trajectory], dict]:
-    """Load the configured scenes (scenes.load_scenes), then ``run``."""
-    from scenes.scene import load_scenes
-
-    print(f"loading {len(scenes_config.scenes)} scene(s)", file=stream)
-    scenes = load_scenes(scenes_config)
-    return run(scenes, config, run_dir, stream)

@@ -90,3 +90,37 @@ def test_backprojection_variant_end_to_end_and_recomputed(tmp_path):
     assert len(record["coverage"]) == 5
     recomputed = recompute_coverage(record, n_points=4000)
     assert np.max(np.abs(recomputed - np.asarray(record["coverage"]))) < 0.04
+
+
+def _without_timings(value):
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if "seconds" not in k}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
+def test_two_workers_give_the_results_and_files_of_one(tmp_path):
+    """task=evaluate workers=2 spreads the trajectories over two Ray actors; results.json and
+    every trajectory file equal those of workers=1 but for timings."""
+    scenes = "scene.procedural=[{family:castle,seed:0},{family:temple,seed:0}]"
+    policies = "policy=[random,volumetric,macarons_perfect_depth_untrained]"
+    runs = {}
+    for workers in (1, 2):
+        runs[workers] = tmp_path / f"w{workers}"
+        done = launch(scenes, policies, f"workers={workers}", "evaluation.diagnostics_every=4",
+                      f"run_dir={runs[workers]}", timeout=600)
+        assert done.returncode == 0, done.stderr[-3000:]
+        if workers == 2:
+            assert "evaluation over 2 Ray actors" in done.stdout
+            # Not a terminal: a plain line per finished trajectory (2 scenes x 2 starts x 3 policies).
+            assert done.stdout.count("] trajectory ") == 12
+    one, two = (json.loads((runs[w] / "results.json").read_text()) for w in (1, 2))
+    assert _without_timings(one["scenes"]) == _without_timings(two["scenes"])
+    assert _without_timings(one["trajectories"]) == _without_timings(two["trajectories"])
+    files = sorted(p.name for p in (runs[1] / "trajectories").glob("*.json"))
+    assert len(files) == 12 and files == sorted(p.name for p in (runs[2] / "trajectories").glob("*.json"))
+    for name in files:
+        a, b = (json.loads((runs[w] / "trajectories" / name).read_text()) for w in (1, 2))
+        assert _without_timings(a) == _without_timings(b), name
+    assert (runs[2] / "coverage_summary.png").is_file() and (runs[2] / "logs" / "ray.log").is_file()

@@ -5,7 +5,7 @@ import io
 
 import numpy as np
 
-from evaluation.runner import Trajectory, _progress
+from evaluation.runner import Progress, Trajectory
 from launch_display import Heartbeat, heartbeat_line
 
 
@@ -45,7 +45,7 @@ def test_a_heartbeat_at_most_every_30_seconds():
 
 def test_evaluation_prints_a_line_per_trajectory_and_heartbeats_when_not_a_terminal():
     clock, stream = Clock(), io.StringIO()
-    progress = _progress(True, total=20, stream=stream, clock=clock)
+    progress = Progress(True, total=20, stream=stream, clock=clock)
     coverage = np.linspace(0.1, 0.7, 11)
     trajectory = Trajectory("fortress", "volumetric", 2, 77, 0, np.zeros((1, 4, 4)), np.ones(1, bool),
                             np.zeros(1, int), np.arange(11), coverage, float(coverage.mean()), 12.4)
