@@ -14,6 +14,7 @@ import json
 import os
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import ray
@@ -169,7 +170,9 @@ class Supervisor:
             # keeps to restart it). Put in the object store and passed as references, they made
             # Ray warn that a restart may fail once the reference is gone (ray-project/ray#53727).
             self._specs = (self.plan.learner, self.plan.explorer)
-            learner = remote_learner(self._specs[0])
+            # Unique per run: a sweep's jobs, or runs sharing a cluster, never find another's learner.
+            self._learner_name = f"macarons-learner-{uuid.uuid4().hex[:12]}"
+            learner = remote_learner(self._specs[0], self._learner_name)
             explorers, runs = {}, {}
             try:
                 self._start(learner, explorers, runs)
@@ -200,7 +203,7 @@ class Supervisor:
         self._saw("learner", ray.get(learner.pid.remote()))
         remaining = remaining_trajectories(plan.budget.trajectories, plan.workers, self.finished_before)
         for i in range(plan.workers if self.task == "train" else 0):
-            explorers[i] = remote_explorer(self._specs[1], i, learner)
+            explorers[i] = remote_explorer(self._specs[1], i, self._learner_name)
         # Every explorer builds its first scene, then all start flying at once (a build beside
         # a flight would only slow that flight down).
         flying = [i for i in explorers if remaining[i] != 0]

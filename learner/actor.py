@@ -42,7 +42,7 @@ class LearnerActor:
         return self.service.stop()
 
 
-def remote_learner(spec: LearnerSpec):
-    """A restartable learner actor handle."""
+def remote_learner(spec: LearnerSpec, name: str | None = None):
+    """A restartable learner actor handle; `name`: the name explorers find it by (ray.get_actor)."""
     return ray.remote(LearnerActor).options(num_cpus=0, max_restarts=-1, max_task_retries=0,
-                                            max_concurrency=4).remote(spec)
+                                            max_concurrency=4, name=name).remote(spec)

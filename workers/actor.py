@@ -30,8 +30,10 @@ class _RayLink:
 
 
 class ExplorerActor:
-    def __init__(self, spec: ExplorerSpec, explorer_id: int, learner):
-        self.service = ExplorerService(spec, explorer_id, _RayLink(learner))
+    def __init__(self, spec: ExplorerSpec, explorer_id: int, learner_name: str):
+        # The learner by name, not a handle passed in: a handle is a reference argument, which
+        # Ray cannot keep for the restarts it is asked for (ray-project/ray#53727).
+        self.service = ExplorerService(spec, explorer_id, _RayLink(ray.get_actor(learner_name)))
 
     def prepare(self) -> dict:
         """The first scene built; {"scene", "pid"} (the pid tells the supervisor of restarts)."""
@@ -78,7 +80,7 @@ class ExplorerActor:
         return True
 
 
-def remote_explorer(spec: ExplorerSpec, explorer_id: int, learner):
+def remote_explorer(spec: ExplorerSpec, explorer_id: int, learner_name: str):
     """A restartable explorer actor handle."""
     return ray.remote(ExplorerActor).options(num_cpus=0, max_restarts=-1, max_task_retries=0,
-                                             max_concurrency=2).remote(spec, explorer_id, learner)
+                                             max_concurrency=2).remote(spec, explorer_id, learner_name)
