@@ -114,6 +114,11 @@ def untrained_depth_note(name: str, choice: WeightsChoice | None) -> str | None:
         return None
     if choice.metadata.get("track", "rgb") != "perfect_depth":
         return None
+    started_from = (choice.metadata.get("trained") or {}).get("started_from")
+    if started_from:
+        return ("these weights come from the perfect_depth training track, which does not train the depth "
+                f"network: theirs is the one of {started_from} (the run's learner.initial_weights), and the "
+                "RGB planner perceives through it")
     return ("these weights come from the perfect_depth training track: their depth network was never "
             "trained, and the RGB planner perceives through it")
 

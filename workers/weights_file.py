@@ -170,4 +170,6 @@ def describe(metadata: Mapping[str, Any] | None) -> str:
         parts.append("updates " + ", ".join(f"{k} {v}" for k, v in updates.items()))
     if trained.get("checkpoint"):
         parts.append(f"from {trained['checkpoint']}")
+    if trained.get("started_from"):
+        parts.append(f"started from {trained['started_from']}")
     return "; ".join(parts)

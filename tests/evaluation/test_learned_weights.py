@@ -195,6 +195,12 @@ def test_weights_of_the_perfect_depth_track_warn_the_rgb_planner(tmp_path, tiny_
     lines = announcements(config)
     assert any(line.startswith("macarons: warning:") and "never trained" in line for line in lines)
     assert not any(line.startswith("macarons_perfect_depth: warning") for line in lines)
+    # A perfect-depth run that started from a weights file carries that file's depth network.
+    write_weights_file(path, tiny_models, track="perfect_depth", started_from="weights/earlier.pt")
+    lines = announcements(EvaluationConfig.from_cfg(composed("policy=[macarons]", f"evaluation.weights={path}")))
+    warning = next(line for line in lines if line.startswith("macarons: warning:"))
+    assert "never trained" not in warning and "theirs is the one of weights/earlier.pt" in warning
+    assert any("started from weights/earlier.pt" in line for line in lines)
 
 
 def test_task_evaluate_reports_trained_and_untrained_side_by_side(tmp_path, tiny_weights):

@@ -20,11 +20,13 @@ def preset(name: str) -> dict:
 
 
 def write_weights_file(path, models: ModelsConfig, preset_name: str = "tiny", seed: int = 5,
-                       track: str = "rgb", metadata_models: dict | None = None) -> Networks:
+                       track: str = "rgb", metadata_models: dict | None = None,
+                       started_from: str | None = None) -> Networks:
     """A weights file of fresh networks seeded `seed`; returns those networks."""
     nets = Networks.fresh(models, seed)
     parameters = {name: {key for key, _ in getattr(nets, name).named_parameters()} for name in NAMES}
     metadata = {"preset": preset_name, "models": metadata_models or asdict(models), "track": track,
-                "trained": {"checkpoint": "test", "updates": {"depth": 1, "occupancy": 2, "coverage": 3}}}
+                "trained": {"checkpoint": "test", "updates": {"depth": 1, "occupancy": 2, "coverage": 3},
+                            "started_from": started_from}}
     write_weights(path, half_parameters(nets.state_dicts(), parameters), metadata)
     return nets
