@@ -13,12 +13,10 @@ def fly_on_ray(workers: int, run_dir):
     Ray already running in this process."""
 
     def fly(scenes_config, config, folder, items, progress):
-        import logging
-
         import ray
 
         from evaluation.actor import remote_evaluator
-        from launch_train import ray_log_file, start_local_ray
+        from launch_train import close_ray_log, ray_log_file, start_local_ray
 
         owned = not ray.is_initialized()
         if owned:
@@ -51,8 +49,6 @@ def fly_on_ray(workers: int, run_dir):
         finally:
             if owned:
                 ray.shutdown()
-            if log is not None:
-                logging.getLogger("ray").removeHandler(log)
-                log.close()
+            close_ray_log(log)
 
     return fly

@@ -292,12 +292,17 @@ def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, state, checkp
     finally:
         if owned:
             ray.shutdown()
-        if ray_log is not None:
-            logging.getLogger("ray").removeHandler(ray_log)
-            ray_log.close()
+        close_ray_log(ray_log)
         if processes is not None:
             processes.remove()
     return _finish(summary, plan, store, inserted_before)
+
+
+def close_ray_log(handler: logging.Handler | None) -> None:
+    """Detach and close what ray_log_file returned (None: nothing to do)."""
+    if handler is not None:
+        logging.getLogger("ray").removeHandler(handler)
+        handler.close()
 
 
 def ray_log_file(run_dir: Path) -> logging.Handler:
