@@ -19,11 +19,17 @@ def test_the_shipped_weights_fit_the_cpu_preset_and_are_small_fp16_plain_data():
     raw = torch.load(SHIPPED, map_location="cpu", weights_only=True)
     preset = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "preset" / "cpu.yaml"), resolve=True)
     networks = Networks.load(SHIPPED, ModelsConfig.from_dict(preset["models"]), "cpu")
-    assert networks.metadata["preset"] == "cpu" and networks.metadata["track"] == "rgb"
+    metadata = networks.metadata
+    assert metadata["preset"] == "cpu" and metadata["track"] in ("rgb", "perfect_depth")
+    if metadata["track"] == "perfect_depth":
+        # That track does not train depth: the file's depth network came with the weights the
+        # run started from (learner.initial_weights), which the metadata must name.
+        assert metadata["trained"].get("started_from")
     fresh = Networks.fresh(ModelsConfig.from_dict(preset["models"]), 0)
-    # Trained: the depth network's weights differ from the fresh ones it started from.
-    trained, initial = networks.depth.state_dict(), fresh.depth.state_dict()
-    assert any(not torch.equal(trained[k], initial[k]) for k in trained if trained[k].is_floating_point())
+    # Trained: every network's weights differ from the fresh ones.
+    for name in ("depth", "occupancy", "coverage"):
+        trained, initial = getattr(networks, name).state_dict(), getattr(fresh, name).state_dict()
+        assert any(not torch.equal(trained[k], initial[k]) for k in trained if trained[k].is_floating_point()), name
     # Parameters are fp16; buffers (batch-norm statistics, a few thousand values) stay fp32.
     floats = [v for v in _tensors(raw) if v.is_floating_point()]
     half = sum(v.numel() for v in floats if v.dtype == torch.float16)

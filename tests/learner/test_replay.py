@@ -227,4 +227,4 @@ def test_coverage_items_with_all_zero_gains_are_left_out_of_the_loss(tiny_memory
     predicted = torch.rand(1, target.size, requires_grad=True)
     loss = coverage_loss(predicted, torch.zeros(1, target.size))
     loss.backward()
-    assert float(loss) == pytest.approx(1.0) and float(predicted.grad.abs().max()) < 1e-6
+    assert float(loss.detach()) == pytest.approx(1.0) and float(predicted.grad.abs().max()) < 1e-6
