@@ -57,7 +57,8 @@ def _items(sampler, store, kind, views):
 
 def _evaluate(name, net, items, settings, seed):
     from evaluation.learning_metrics import auroc, spearman
-    from learner.replay import coverage_replay_loss, occupancy_item_inputs
+    from learner.replay import coverage_item_gains, occupancy_item_inputs
+    from models.coverage_net import coverage_loss
 
     net.eval()
     generator = torch.Generator().manual_seed(seed)
@@ -76,26 +77,13 @@ def _evaluate(name, net, items, settings, seed):
             predicted, targets = np.concatenate(predicted), np.concatenate(targets)
             result = {"mse": float(np.mean((predicted - targets) ** 2)), "auroc": auroc(predicted, targets > 0.5)}
         else:
-            from models.candidate_gains import candidate_gains  # noqa: F401  (the loss's own path)
-            from learner import replay as replay_module
-
-            captured = []
-            original = replay_module.coverage_loss
-
-            def keep(pred, target):
-                captured.append((pred.detach().numpy()[0], target.numpy()[0]))
-                return original(pred, target)
-
-            replay_module.coverage_loss = keep
-            try:
-                for batch in items:
-                    loss = coverage_replay_loss(net, batch, settings, generator)
-                    if loss is not None:                # all-zero targets: nothing to score
-                        losses.append(float(loss))
-            finally:
-                replay_module.coverage_loss = original
-            for pred, target in captured:
-                value = spearman(pred, target)
+            for batch in items:
+                target = np.asarray(batch.arrays["coverage_target"][0], dtype=np.float32)
+                if not np.any(target > 0):                # all-zero targets: nothing to score
+                    continue
+                gains = coverage_item_gains(net, batch, 0, settings, generator)
+                losses.append(float(coverage_loss(gains[None], torch.from_numpy(target)[None])))
+                value = spearman(gains.numpy(), target)
                 if np.isfinite(value):
                     scores.append(value)
             result = {"loss": float(np.mean(losses)), "spearman": float(np.mean(scores)) if scores else float("nan")}

@@ -174,6 +174,25 @@ def occupancy_replay_loss(net, batch: Batch, settings: ReplaySettings,
     return torch.stack(losses).mean() if losses else None
 
 
+def coverage_item_gains(net, batch: Batch, i: int, settings: ReplaySettings, generator: torch.Generator,
+                        augment: SceneAugmentation = SceneAugmentation()) -> torch.Tensor:
+    """(n + 1,) predicted gains of item i's cameras (current camera first, then the n captured
+    frames), from its inputs as the explorer had them (optionally augmented)."""
+    K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32))
+    # The proxies the frustum sampler can draw (the explorer stored exactly those).
+    index = np.asarray(batch.ragged["coverage_index"].item(i), dtype=np.int64)
+    proxies, features, cam_T_world, _, _ = _view_inputs(
+        batch.arrays["proxy_xyz"][i][index], batch.ragged["coverage_history"].item(i),
+        batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
+    cameras = np.asarray(batch.arrays["coverage_world_T_cam"][i], dtype=np.float64)
+    if augment.mirror:
+        cameras = mirror_world_T_cam(cameras)
+    view_T_cameras = torch.from_numpy((cam_T_world @ cameras).astype(np.float32))
+    occupancy = torch.from_numpy(np.asarray(batch.ragged["coverage_occupancy"].item(i), dtype=np.float32))
+    return candidate_gains(net, proxies, occupancy, features, view_T_cameras, K, settings.height,
+                           settings.width, generator, max_depth=settings.sensor_range).gains
+
+
 def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings,
                          generator: torch.Generator) -> torch.Tensor | None:
     """coverage_loss between the predicted gains of the step's cameras (current camera
@@ -186,24 +205,12 @@ def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings,
     the camera flies where S_t already is); averaging them in only shrank the step of the
     informative ones."""
     losses = []
-    K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32))
     for i in range(batch.size):
         target = np.asarray(batch.arrays["coverage_target"][i], dtype=np.float32)
         if not np.any(target > 0):
             continue
         augment = draw_scene_augmentation(settings, generator)
-        # The proxies the frustum sampler can draw (the explorer stored exactly those).
-        index = np.asarray(batch.ragged["coverage_index"].item(i), dtype=np.int64)
-        proxies, features, cam_T_world, _, _ = _view_inputs(
-            batch.arrays["proxy_xyz"][i][index], batch.ragged["coverage_history"].item(i),
-            batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
-        cameras = np.asarray(batch.arrays["coverage_world_T_cam"][i], dtype=np.float64)
-        if augment.mirror:
-            cameras = mirror_world_T_cam(cameras)
-        view_T_cameras = torch.from_numpy((cam_T_world @ cameras).astype(np.float32))
-        occupancy = torch.from_numpy(np.asarray(batch.ragged["coverage_occupancy"].item(i), dtype=np.float32))
-        gains = candidate_gains(net, proxies, occupancy, features, view_T_cameras, K, settings.height,
-                                settings.width, generator, max_depth=settings.sensor_range).gains
+        gains = coverage_item_gains(net, batch, i, settings, generator, augment)
         losses.append(coverage_loss(gains[None], torch.from_numpy(target)[None]))
     return torch.stack(losses).mean() if losses else None
 
