@@ -28,6 +28,8 @@ def open_memory(plan, task: str, write: bool = True):
                                         f"the camera renders {[camera.width, camera.height]}")
     else:
         schema = explorer_schema(spec.explorer, spec.models, camera.height, camera.width)
+        if spec.memory.portable:
+            schema = schema.portable()
         settings = macarons_store_settings(spec.explorer, camera.height, camera.width, spec.memory.slots_per_explorer)
         if not write:
             try:

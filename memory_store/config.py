@@ -38,6 +38,8 @@ class MemoryConfig:
     batch_timeout_s: bound on one sample() call.
     cache_slots: slots whose constant data (proxy points, step tables) the sampler caches.
     background_writer: explorers store steps from a thread of theirs (MemoryWriter background).
+    portable: a memory created by this run encodes every chunk with Zarr v3 core codecs only
+      (Schema.portable: no predictor), so any Zarr v3 reader opens it, for more bytes.
     """
 
     slots_per_explorer: int = 10
@@ -47,18 +49,22 @@ class MemoryConfig:
     cache_slots: int = 64
     url: str | None = None
     background_writer: bool = True
+    portable: bool = False
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> "MemoryConfig":
         d = dict(d or {})
         known = {"url", "slots_per_explorer", "compressor", "prefetch_depth", "batch_timeout_s", "cache_slots",
-                 "background_writer"}
+                 "background_writer", "portable"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ConfigError(f"{_SECTION}.{unknown[0]}", f"unknown key (known: {sorted(known)})")
         background = d.get("background_writer", True)
         if not isinstance(background, bool):
             raise ConfigError(f"{_SECTION}.background_writer", f"must be true or false, got {background!r}")
+        portable = d.get("portable", False)
+        if not isinstance(portable, bool):
+            raise ConfigError(f"{_SECTION}.portable", f"must be true or false, got {portable!r}")
         url = d.get("url")
         if url is not None and (not isinstance(url, str) or not url):
             raise ConfigError(f"{_SECTION}.url", f"must be a non-empty string or null, got {url!r}")
@@ -70,6 +76,7 @@ class MemoryConfig:
             cache_slots=_int(d, "cache_slots", 1, 64),
             url=url,
             background_writer=background,
+            portable=portable,
         )
 
     @classmethod

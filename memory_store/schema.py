@@ -26,7 +26,7 @@ what a step's many small arrays would otherwise pay). Readers see the named arra
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -35,6 +35,8 @@ KINDS = ("slot", "frame", "step", "append")
 COMPRESSORS = ("none", "zstd", "blosc-zstd", "blosc-lz4")
 SHUFFLES = ("noshuffle", "shuffle", "bitshuffle")
 PREDICTORS = ("none", "delta", "bitdelta", "bitdelta_rows", "greendelta")
+# The codecs of the Zarr v3 core specification: what a portable store's chunks use.
+ZARR_V3_CORE_CODECS = ("bytes", "transpose", "blosc", "gzip", "zstd", "crc32c", "sharding_indexed")
 # Bumped whenever the on-disk layout written by this package changes meaning.
 # 2: frames chunked per step (frame f at row f + n - 1), packs.
 # 3: every chunk ends with a crc32c checksum, and every chunk written is stored, an all-zero
@@ -241,6 +243,14 @@ class Schema:
             if a.kind == "append" and a.append_group not in seen:
                 seen.append(a.append_group)
         return tuple(seen)
+
+    def portable(self) -> "Schema":
+        """The same arrays with every predictor dropped, so that each chunk is encoded with
+        codecs of the Zarr v3 core specification only (transpose, bytes, blosc or zstd,
+        crc32c): any Zarr v3 reader opens the store, with no codec of ours installed
+        (`memory.portable`, docs/memory_store.md; it costs bytes, measured there)."""
+        return Schema(version=self.version, arrays=tuple(
+            replace(a, codec=replace(a.codec, predictor="none")) for a in self.arrays))
 
     def to_json(self) -> dict:
         return {"version": self.version, "arrays": [a.to_json() for a in self.arrays]}

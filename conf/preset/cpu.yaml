@@ -88,6 +88,9 @@ memory:
   prefetch_depth: 2
   batch_timeout_s: 30.0
   background_writer: true
+  # true: only Zarr v3 core codecs (no predictors), for readers other than zarr-python;
+  # more bytes (docs/memory_store.md). Fixed when the memory is created.
+  portable: false
   cache_slots: 64
 
 # workers room (explorer): trajectory loop and self-supervision. Lengths are fractions of the

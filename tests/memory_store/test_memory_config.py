@@ -18,6 +18,7 @@ def test_presets_build(preset, slots):
     assert config.slots_per_explorer == slots
     assert config.codec == Codec(compressor="blosc-zstd", level=3, shuffle="shuffle")
     assert config.url is None and config.prefetch_depth == 2 and config.background_writer is True
+    assert config.portable is False
 
 
 def test_from_omegaconf_node():
@@ -38,6 +39,7 @@ def test_from_omegaconf_node():
     ({"compressor": {"shuffle": "twice"}}, "memory.compressor.shuffle"),
     ({"compressor": {"nme": "zstd"}}, "memory.compressor.nme"),
     ({"slots": 3}, "memory.slots"),
+    ({"portable": "yes"}, "memory.portable"),
     ({"url": ""}, "memory.url"),
     ({"background_writer": "yes"}, "memory.background_writer"),
 ])
