@@ -2,6 +2,8 @@
 then the best score, then a seeded draw (evaluation.policy.best_with_ties; the learned
 planner's workers.reconstruction.unvisited_first + choose_best)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -54,3 +56,32 @@ def test_volumetric_keeps_moving_once_nothing_unknown_is_left_in_view(tmp_path):
     trajectory = run_trajectory(scene, policy, points, int(scene.start_poses[0]), config, seed=0)
     poses = trajectory.pose_indices.tolist()
     assert len(set(poses)) == len(poses) == 31
+
+
+@pytest.mark.parametrize("policy", ["volumetric", "oracle"])
+def test_baselines_fly_100_distinct_poses_on_a_shared_monument(policy):
+    """The symptom the rule fixed, on real data: a shared monument (tiny preset's sizes, its
+    first start), 100 steps; at least 90 of the 101 poses differ (the unvisited remain many)."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from evaluation.baselines import make_policy
+    from evaluation.config import EvaluationConfig
+    from evaluation.runner import trajectory_seed
+    from scenes.config import ScenesConfig
+    from scenes.scene import build_scene, scene_mesh_for
+    root = Path(__file__).resolve().parents[2]
+    with initialize_config_dir(config_dir=str(root / "conf"), version_base=None):
+        cfg = compose("config", overrides=["preset=tiny", "scene=monuments", "task=evaluate",
+                                           f"policy=[{policy}]", "evaluation.steps=100",
+                                           "evaluation.progress=false"])
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    config = EvaluationConfig.from_dict(plain["evaluation"], policy=plain["policy"], seed=plain["seed"])
+    scenes = ScenesConfig.from_cfg(plain)
+    first = scenes.scenes[4]  # the fortress: walls around an open court
+    scene = build_scene(scene_mesh_for(first), first, scenes.camera, first.name)
+    points = ground_truth_points(scene, config, 4)
+    trajectory = run_trajectory(scene, make_policy(policy, config), points, int(scene.start_poses[0]), config,
+                                seed=trajectory_seed(plain["seed"], 4, 0))
+    poses = trajectory.pose_indices.tolist()
+    assert len(poses) == 101 and len(set(poses)) >= 90, len(set(poses))
