@@ -2,9 +2,10 @@
 
 Wiring only: each task's body lives in its room (evaluation/task.py for
 ``task=evaluate``); ``task=train`` (default) and ``task=replay`` run the distributed system
-(launch_train.py, launch_supervisor.py: Ray only there and in the thin actor wrappers). Configuration is read here, once, into the rooms' typed
-config objects; an invalid value stops the run with a message naming the key
-and a non-zero exit status, before any scene is loaded.
+(launch_train.py, launch_supervisor.py: Ray only there and in the thin actor wrappers).
+Configuration is read here, once, into the rooms' typed config objects; an invalid value
+stops the run with a message naming the key and a non-zero exit status, before any scene
+is loaded.
 """
 
 from __future__ import annotations

@@ -70,8 +70,9 @@ def acquire(path: Path, what: str, key: str) -> Lock:
         except BlockingIOError:
             holder = _read(path)
             os.close(fd)
-            raise ConfigError(key, f"{what} is in use by {describe(holder)}: one process writes it at a time. "
-                                   f"Wait for that run to end, or stop it (Ctrl-C or SIGTERM); lock file {path}")
+            raise ConfigError(
+                key, f"{what} is in use by {describe(holder)}: one process writes it at a time. "
+                     f"Wait for that run to end, or stop it (Ctrl-C or SIGTERM); lock file {path}") from None
         # The file may have been removed (a holder that just finished) between open and flock:
         # a lock on a removed file guards nothing, so start again on the current one.
         if _same_file(fd, path):

@@ -105,8 +105,9 @@ def main(argv=None):
                 try:
                     url = workdir / f"{VARIANTS.index(variant)}_{repeat}" / "memory.zarr"
                     for what, work in (
-                            ("write", lambda: write_trajectory(MemoryStore.create(url, schema, settings), start, records)),
-                            ("check", lambda: check(url))):
+                            ("write", lambda url=url: write_trajectory(MemoryStore.create(url, schema, settings),
+                                                                       start, records)),
+                            ("check", lambda url=url: check(url))):
                         t0, c0 = time.perf_counter(), time.process_time()
                         result = work()
                         times[variant][what].append(time.perf_counter() - t0)

@@ -126,7 +126,7 @@ def main() -> None:
         parts = [measure(*c, K, args.every, preset["explorer"]["sensor_range"], args.optimise_steps) for c in collected]
         frames = np.array([p["frames"] for p in parts], dtype=np.float64)
 
-        def mean(key, sub=None):
+        def mean(key, sub=None, *, parts=parts, frames=frames):
             values = [p[key][sub] if sub is not None else p[key] for p in parts]
             return float(np.sum(np.array(values) * frames) / frames.sum())
 

@@ -78,7 +78,8 @@ def main() -> None:
     base = rows[0][3]
     for depth_mode, proxies, cap, step, phases, surface, filtered in rows:
         cells = " | ".join(f"{phases[name]:.3f}" for name in PHASES)
-        print(f"| {depth_mode} | {proxies} | {cap} | {step:.3f} ({step / base:.2f}x) | {cells} | {surface} | {filtered} |")
+        print(f"| {depth_mode} | {proxies} | {cap} | {step:.3f} ({step / base:.2f}x) | {cells} | "
+              f"{surface} | {filtered} |")
     print(f"(seconds per NBV step, {args.steps} steps, preset {args.preset}, {args.threads} thread(s); "
           f"trajectory start included in the totals)")
     print("command: " + " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).as_posix(), *sys.argv[1:]]))

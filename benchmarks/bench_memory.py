@@ -195,7 +195,8 @@ def _settings(preset_name: str, steps: int):
     values["explorer"]["steps"] = steps
     scenes = ScenesConfig.from_dict({"procedural": [{"family": "castle", "seed": 0}]}, values["camera"])
     scene = load_scenes(scenes)[0]
-    return ExplorerConfig.from_dict(values["explorer"], preset_margin()), ModelsConfig.from_dict(values["models"]), scene
+    return (ExplorerConfig.from_dict(values["explorer"], preset_margin()), ModelsConfig.from_dict(values["models"]),
+            scene)
 
 
 def preset_margin() -> dict:
@@ -282,11 +283,14 @@ def bench_write(args, workdir: Path):
     durable = {w: min(t for x, _, t in times if x == w) for w in writers}
     print(f"\nwrite one paper trajectory ({S} steps, {1 + S * config.frames_per_step} frames, {raw / 1e6:.1f} MB of "
           f"arrays), best of {args.repeats}, interleaved:")
-    print(f"  {'writer':22s} {'written':>8s} {'MB/s':>7s} {'ratio':>6s} | {'+os.sync':>8s} {'MB/s':>7s} {'ratio':>6s} | stored")
+    print(f"  {'writer':22s} {'written':>8s} {'MB/s':>7s} {'ratio':>6s} | "
+          f"{'+os.sync':>8s} {'MB/s':>7s} {'ratio':>6s} | stored")
     for which in writers:
         stored = tree_bytes(workdir / f"w{writers.index(which)}_0")[0]
-        print(f"  {which:22s} {best[which]:7.2f}s {raw / 1e6 / best[which]:7.1f} {best['numpy.save'] / best[which]:6.2f} | "
-              f"{durable[which]:7.2f}s {raw / 1e6 / durable[which]:7.1f} {durable['numpy.save'] / durable[which]:6.2f} | "
+        print(f"  {which:22s} {best[which]:7.2f}s {raw / 1e6 / best[which]:7.1f} "
+              f"{best['numpy.save'] / best[which]:6.2f} | "
+              f"{durable[which]:7.2f}s {raw / 1e6 / durable[which]:7.1f} "
+              f"{durable['numpy.save'] / durable[which]:6.2f} | "
               f"{stored / 1e6:6.1f} MB")
     print("  (MB/s of the uncompressed arrays; ratio = numpy.save time / this time, target >= 0.5; "
           "stored target <= 100 MB)")
@@ -300,7 +304,8 @@ def bench_write(args, workdir: Path):
     print(f"\nexplorer-visible cost of write_step, shipped codecs, {min(S, args.wait_steps)} steps with "
           f"{args.explorer_ms:.0f} ms of explorer work between them:")
     for background, (waits, total) in waits_of.items():
-        print(f"  background={str(background):5s}  median wait {np.median(waits):7.1f} ms/step  (whole run {total:5.1f} s)")
+        print(f"  background={str(background):5s}  median wait {np.median(waits):7.1f} ms/step  "
+              f"(whole run {total:5.1f} s)")
 
     slot = workdir / "w0_0" / "memory.zarr" / "explorer_000" / "slot_00"
     schema = schemas["shipped"]
@@ -321,7 +326,8 @@ def bench_write(args, workdir: Path):
         print(f"  {label[:60]:60s} {spec.kind:6s} raw {raw_array / 1e6:8.2f} MB  stored {apparent / 1e6:7.2f} MB "
               f"({raw_array / max(apparent, 1):5.1f}x)  on disk {alloc / 1e6:7.2f} MB")
     total, alloc = tree_bytes(slot)
-    print(f"  {'(all, with step table and metadata)':60s} {'':6s} raw {raw / 1e6:8.2f} MB  stored {total / 1e6:7.2f} MB "
+    print(f"  {'(all, with step table and metadata)':60s} {'':6s} raw {raw / 1e6:8.2f} MB  "
+          f"stored {total / 1e6:7.2f} MB "
           f"({raw / total:5.1f}x)  on disk {alloc / 1e6:7.2f} MB")
     print(f"  total {total / 1e6:.1f} MB per trajectory (target <= 100 MB; the authors' float32 files ~800 MB)")
 
@@ -359,7 +365,8 @@ def bench_sample(args, workdir: Path):
                 prefetching.sample(name, batch_size)
                 waits.append(1e3 * (time.perf_counter() - t0))
         print(f"  {name:10s} {batch_size:5d} | median {np.median(build):6.1f} p90 {np.percentile(build, 90):6.1f} | "
-              f"median {np.median(waits):6.2f} p90 {np.percentile(waits, 90):6.2f} max {np.max(waits):6.1f}  (target < 20)")
+              f"median {np.median(waits):6.2f} p90 {np.percentile(waits, 90):6.2f} max {np.max(waits):6.1f}  "
+              f"(target < 20)")
 
 
 def main(argv=None):

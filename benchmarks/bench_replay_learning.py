@@ -156,7 +156,8 @@ def main(argv=None):
         start = f"weights {args.weights}"
     else:
         learner.initialise()
-        start = f"fresh (seed {args.seed}) + cube initialisation ({learner_config.initialisation.iterations} iterations)"
+        start = (f"fresh (seed {args.seed}) + cube initialisation "
+                 f"({learner_config.initialisation.iterations} iterations)")
     print(f"start: {start}; lr {', '.join(f'{n} {lr[n]:g}' for n in args.networks)}; batch "
           f"{', '.join(f'{n} {batch_sizes[n]}' for n in args.networks)}; warm-up {warmup}; "
           f"augmentation {'off' if augmentation is None else 'on'}")

@@ -239,7 +239,8 @@ def _print_table(rows: list[dict]) -> None:
                    key=lambda r: r["workers"])
         c = row["cores"]
         cells = " ".join(f"{c.get(k, float('nan')):>5.2f}" for k in ("explorers", "learner", "driver", "ray", "other"))
-        print(f"{row['mode']:>8} {row['workers']:>7} {row['threads']!s:>7} {row['steps']:>5} {row['steps_per_s']:>8.3f} "
+        print(f"{row['mode']:>8} {row['workers']:>7} {row['threads']!s:>7} {row['steps']:>5} "
+              f"{row['steps_per_s']:>8.3f} "
               f"{row['steps_per_s'] / base['steps_per_s']:>6.2f} {row['cpu_per_step']:>8.3f} {row['wait_s']:>7.1f} "
               f"{row['updates']:>7} {row['updates_per_s']:>6.2f} |        {cells} | {row['wall_s']:>6.0f}")
 

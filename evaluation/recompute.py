@@ -36,7 +36,7 @@ def read_record(path) -> dict:
     try:
         record = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as error:
-        raise SystemExit(f"{path}: not a readable trajectory file ({error})")
+        raise SystemExit(f"{path}: not a readable trajectory file ({error})") from error
     if record.get("format") != TRAJECTORY_FORMAT:
         raise SystemExit(f"{path}: format {record.get('format')!r} is not {TRAJECTORY_FORMAT!r}")
     return record

@@ -81,10 +81,12 @@ def check(url: StoreURL) -> CheckReport:
             problems.append(f"{where}: trajectory ids repeat across slots {trajectories}")
         begun = int(totals[layout.TOTAL_TRAJECTORIES])
         if begun != (trajectories[-1] + 1 if trajectories else 0):
-            problems.append(f"{where}: totals say {begun} trajectories begun, the newest slot holds {trajectories[-1:]}")
+            problems.append(f"{where}: totals say {begun} trajectories begun, "
+                            f"the newest slot holds {trajectories[-1:]}")
         kept = int(slots[slots[:, layout.TRAJECTORY] >= 0, layout.COMMITTED].sum())
         if int(totals[layout.TOTAL_STEPS]) < kept:
-            problems.append(f"{where}: totals say {int(totals[layout.TOTAL_STEPS])} steps committed, the slots hold {kept}")
+            problems.append(f"{where}: totals say {int(totals[layout.TOTAL_STEPS])} steps committed, "
+                            f"the slots hold {kept}")
     try:
         stats = tuple(store.stats().values())
     except MemoryStoreError as err:
@@ -134,7 +136,8 @@ def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committ
                                 [(i, f"step {i}") for i in range(committed)], rows)
     good = [i for i, row in enumerate(rows) if not isinstance(row, BaseException)]
     steps = np.concatenate([rows[i] for i in good]) if good else np.zeros((0, steps_array.shape[1]), np.int64)
-    expected = np.stack([np.full(len(good), explorer), np.full(len(good), traj), np.array(good, dtype=np.int64)], axis=1)
+    expected = np.stack([np.full(len(good), explorer), np.full(len(good), traj), np.array(good, dtype=np.int64)],
+                        axis=1)
     bad = np.array(good, dtype=np.int64)[np.any(steps[:, :3] != expected, axis=1)] if good else []
     if len(bad):
         problems.append(f"{here}: step table rows {list(bad[:5])} name another explorer/trajectory/step")
@@ -143,7 +146,8 @@ def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committ
         capacity = next(a.capacity for a in schema.of_kind("append") if a.append_group == group)
         col = ends[:, g]
         if np.any(np.diff(col) < 0) or col[0] < 0 or col[-1] > capacity:
-            problems.append(f"{here}: append group {group} end offsets not monotone within 0..{capacity}: {col.tolist()[:8]}...")
+            problems.append(f"{here}: append group {group} end offsets not monotone within 0..{capacity}: "
+                            f"{col.tolist()[:8]}...")
     if ends is None and schema.append_groups:
         problems.append(f"{here}: append arrays not checked (their end offsets are in the damaged step table)")
     for name, array in arrays.items():
@@ -168,7 +172,8 @@ def _committed_chunks(spec, settings, committed: int, array, ends) -> list[tuple
     rows = array.chunks[0]
     if spec.kind == "slot":
         count = -(-array.shape[0] // rows)
-        return [(i, "slot data" if count == 1 else f"slot data rows {i * rows}..{min((i + 1) * rows, array.shape[0]) - 1}")
+        return [(i, "slot data" if count == 1
+                 else f"slot data rows {i * rows}..{min((i + 1) * rows, array.shape[0]) - 1}")
                 for i in range(count)]
     end = int(min(max(ends[-1], 0), spec.capacity))
     out = []

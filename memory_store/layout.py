@@ -182,7 +182,8 @@ def pack_rows(schema: Schema, pack: str, values: dict, lead: tuple[int, ...]) ->
 def unpack_rows(schema: Schema, pack: str, packed: np.ndarray) -> dict[str, np.ndarray]:
     """Inverse of pack_rows: member name -> (*lead, *row_shape) of its dtype."""
     lead = packed.shape[:-1]
-    return {m.name: np.ascontiguousarray(packed[..., offset:offset + size]).view(m.np_dtype).reshape(*lead, *m.row_shape)
+    return {m.name: (np.ascontiguousarray(packed[..., offset:offset + size])
+                     .view(m.np_dtype).reshape(*lead, *m.row_shape))
             for m, offset, size in pack_members(schema, pack)}
 
 

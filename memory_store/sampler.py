@@ -166,7 +166,8 @@ class MemorySampler:
                 raise DamagedStoreError(f"memory store at {self.store.url} is damaged: "
                                         f"{self._refused(kind_name, view, index, data).describe()}")
             return self._assemble(kind_name, kind, [(view, index, False, data)])
-        raise KeyError(f"explorer {explorer_id} trajectory {trajectory} item {index} of kind {kind_name!r} is not in the memory")
+        raise KeyError(f"explorer {explorer_id} trajectory {trajectory} item {index} of kind {kind_name!r} "
+                       f"is not in the memory")
 
     def build(self, kind_name: str, batch_size: int, deadline: float) -> Batch:
         """Draw and read one batch now, in the caller: `batch_size` uniform draws, then the
@@ -274,7 +275,8 @@ class MemorySampler:
                 except KeyError as err:
                     raise ValueError(f"sampling kind {name!r}: {err.args[0]}") from None
                 if kind.mode == "window" and spec.kind != "frame":
-                    raise ValueError(f"sampling kind {name!r}: window mode reads frame arrays only, {array!r} is {spec.kind!r}")
+                    raise ValueError(f"sampling kind {name!r}: window mode reads frame arrays only, "
+                                     f"{array!r} is {spec.kind!r}")
 
     def _explorer_ids(self) -> list[int]:
         now = time.monotonic()

@@ -97,7 +97,8 @@ class MemoryStore:
         except (FileNotFoundError, zarr.errors.GroupNotFoundError, KeyError) as err:
             raise NotAStoreError(f"no memory store at {where}: no zarr group there ({err})") from err
         except Exception as err:  # a corrupt zarr.json surfaces as many different errors
-            raise DamagedStoreError(f"memory store at {where} is damaged: its root metadata cannot be read ({err!r})") from err
+            raise DamagedStoreError(
+                f"memory store at {where} is damaged: its root metadata cannot be read ({err!r})") from err
         if stamp is None:
             raise NotAStoreError(f"{where} is a zarr group but not a memory store (no '{layout.STAMP_KEY}' attribute)")
         try:
@@ -105,7 +106,8 @@ class MemoryStore:
             schema = Schema.from_json(stamp["schema"])
             settings = StoreSettings.from_json(stamp["settings"])
         except Exception as err:
-            raise DamagedStoreError(f"memory store at {where} is damaged: its stamp cannot be parsed ({err!r})") from err
+            raise DamagedStoreError(
+                f"memory store at {where} is damaged: its stamp cannot be parsed ({err!r})") from err
         diffs: list[str] = []
         if layout_version != LAYOUT_VERSION:
             diffs.append(f"layout_version: store has {layout_version}, this code writes {LAYOUT_VERSION}")
@@ -123,7 +125,8 @@ class MemoryStore:
         try:
             return cls.open(url, schema, settings)
         except NotAStoreError:
-            if isinstance(url, (str, Path)) and "://" not in os.fspath(url) and Path(url).exists() and any(Path(url).iterdir()):
+            if (isinstance(url, (str, Path)) and "://" not in os.fspath(url)
+                    and Path(url).exists() and any(Path(url).iterdir())):
                 raise
             return cls.create(url, schema, settings)
 
@@ -142,7 +145,8 @@ class MemoryStore:
         try:
             return zarr.open_group(self.root.store, path=f"{self._prefix}{name}", mode="r")
         except Exception as err:
-            raise DamagedStoreError(f"memory store at {_describe(self.url)}: group {name} cannot be opened ({err!r})") from err
+            raise DamagedStoreError(
+                f"memory store at {_describe(self.url)}: group {name} cannot be opened ({err!r})") from err
 
     @property
     def _prefix(self) -> str:
@@ -158,7 +162,8 @@ class MemoryStore:
             with layout.quiet_numcodecs():
                 return zarr.open_array(store, path=f"{self._prefix}{path}", mode=mode, zarr_format=3)
         except Exception as err:
-            raise DamagedStoreError(f"memory store at {_describe(self.url)}: array {path} cannot be opened ({err!r})") from err
+            raise DamagedStoreError(
+                f"memory store at {_describe(self.url)}: array {path} cannot be opened ({err!r})") from err
 
     def location(self, path: str) -> str:
         """Where the object at path (relative to the root) lies: a file for a local store."""

@@ -133,7 +133,8 @@ class MemoryWriter:
         """
         self._raise_error()
         if meta.explorer_id != self.explorer_id:
-            raise RecordError(f"trajectory meta of explorer {meta.explorer_id} given to the writer of explorer {self.explorer_id}")
+            raise RecordError(f"trajectory meta of explorer {meta.explorer_id} "
+                              f"given to the writer of explorer {self.explorer_id}")
         try:
             attrs = json.loads(json.dumps({
                 "scene": str(meta.scene), "seed": int(meta.seed),
@@ -143,8 +144,10 @@ class MemoryWriter:
             raise RecordError(f"trajectory meta is not JSON-serialisable: {err}") from err
         _check_names(slot_arrays, self.schema.of_kind("slot"), "begin_trajectory slot_arrays")
         _check_names(frame0, self.schema.of_kind("frame"), "begin_trajectory frame0")
-        slot_data = {s.name: _conform(s, slot_arrays[s.name], s.row_shape, "slot array") for s in self.schema.of_kind("slot")}
-        frame_data = {s.name: _conform(s, frame0[s.name], s.row_shape, "frame 0 of") for s in self.schema.of_kind("frame")}
+        slot_data = {s.name: _conform(s, slot_arrays[s.name], s.row_shape, "slot array")
+                     for s in self.schema.of_kind("slot")}
+        frame_data = {s.name: _conform(s, frame0[s.name], s.row_shape, "frame 0 of")
+                      for s in self.schema.of_kind("frame")}
 
         trajectory = self.next_trajectory
         slot = trajectory % self.settings.slots_per_explorer
@@ -168,7 +171,8 @@ class MemoryWriter:
             group = self._ensure_slot(slot)
             group.attrs.update({"trajectory": trajectory, "generation": generation, **attrs})
             writes = [(self._arrays[name], Ellipsis, data) for name, data in slot_data.items()]
-            writes += [(self._arrays[name], layout.frame_row(self.settings, 0), data) for name, data in frame_data.items()]
+            writes += [(self._arrays[name], layout.frame_row(self.settings, 0), data)
+                       for name, data in frame_data.items()]
             _write_all(writes)
 
         self._submit(store_it)
@@ -193,7 +197,8 @@ class MemoryWriter:
         _check_names(record.frames, schema.of_kind("frame"), f"step {step} frames")
         _check_names(record.row, schema.of_kind("step"), f"step {step} row")
         _check_names(record.append, schema.of_kind("append"), f"step {step} append")
-        frames = {s.name: _conform(s, record.frames[s.name], (n, *s.row_shape), "frames of") for s in schema.of_kind("frame")}
+        frames = {s.name: _conform(s, record.frames[s.name], (n, *s.row_shape), "frames of")
+                  for s in schema.of_kind("frame")}
         rows = {s.name: _conform(s, record.row[s.name], s.row_shape, "step row of") for s in schema.of_kind("step")}
         appends: dict[str, np.ndarray] = {}
         added = np.zeros_like(self._ends)
@@ -201,7 +206,8 @@ class MemoryWriter:
             members = [s for s in schema.of_kind("append") if s.append_group == group]
             lengths = {np.shape(record.append[s.name])[0] if np.ndim(record.append[s.name]) else -1 for s in members}
             if len(lengths) != 1 or -1 in lengths:
-                raise RecordError(f"step {step}: append group '{group}' got row counts {sorted(lengths)} across its arrays")
+                raise RecordError(f"step {step}: append group '{group}' got row counts {sorted(lengths)} "
+                                  f"across its arrays")
             k = lengths.pop()
             if self._ends[g] + k > self._capacity[group]:
                 raise RecordError(
@@ -375,10 +381,12 @@ class MemoryWriter:
         except Exception:
             existing = set()  # unreadable member metadata: every array is remade
         arrays: dict[str, zarr.Array] = {}
-        wanted = [(name, layout.array_shape(spec, self.settings), layout.array_chunks(spec, self.settings), spec.np_dtype, spec)
+        wanted = [(name, layout.array_shape(spec, self.settings), layout.array_chunks(spec, self.settings),
+                   spec.np_dtype, spec)
                   for name, spec in layout.stored_arrays(self.schema)]
         step_cols = layout.STEP_FIXED_COLUMNS + len(self.schema.append_groups)
-        wanted.append((layout.STEPS, (self.settings.steps_per_trajectory, step_cols), (1, step_cols), np.dtype(np.int64), None))
+        wanted.append((layout.STEPS, (self.settings.steps_per_trajectory, step_cols), (1, step_cols),
+                       np.dtype(np.int64), None))
         for array_name, shape, chunks, dtype, spec in wanted:
             with layout.quiet_numcodecs():
                 arrays[array_name] = self._fitting_array(group, existing, array_name, shape, chunks, dtype, spec)

@@ -155,7 +155,8 @@ class SceneConfig:
         if box is not None:
             box = tuple(_float(v, s("box")) for v in _sequence(box, s("box")))
             if len(box) != 6:
-                raise ConfigError(s("box"), f"expected [min x, min y, min z, max x, max y, max z], got {len(box)} numbers")
+                raise ConfigError(s("box"),
+                                  f"expected [min x, min y, min z, max x, max y, max z], got {len(box)} numbers")
             if any(box[i + 3] <= box[i] for i in range(3)):
                 raise ConfigError(s("box"), f"maximum must exceed minimum on every axis, got {box}")
         elevations = tuple(_float(v, s("elevations_deg"), -89.0, 89.0)
@@ -232,7 +233,7 @@ class ScenesConfig:
         duplicate = next((n for n in names if names.count(n) > 1), None)
         if duplicate is not None:
             raise ConfigError("scene", f"two scenes are named {duplicate!r}; give one a 'name'")
-        for i, s in enumerate(scenes):
+        for s in scenes:
             if s.grid_poses is None:
                 check_grid_size(camera_config.grid_poses, len(s.elevations_deg), s.n_azimuths, "camera.grid_poses")
         return cls(scenes=tuple(scenes), camera=camera_config)

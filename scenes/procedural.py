@@ -177,7 +177,7 @@ def village(rng: np.random.Generator) -> _Builder:
     walls = ["ochre", "sandstone", "brick", "limestone"]
     n_houses = int(rng.integers(5, 9))
     spots = []
-    for k in range(n_houses):
+    for _house in range(n_houses):
         for _ in range(50):
             spot = rng.uniform(-22, 22, 2)
             if all(np.linalg.norm(spot - other) > 9.5 for other in spots) and np.linalg.norm(spot) > 8:
@@ -192,7 +192,8 @@ def village(rng: np.random.Generator) -> _Builder:
     # An arcade across the square.
     arcade_len = rng.uniform(14, 20)
     arcade_yaw = float(rng.uniform(0, 180))
-    b.add("sandstone", arch_wall(arcade_len, 5.0, 1.2, 2.4, 3.6, (0, 0, 0), arcade_yaw, openings=int(arcade_len // 3.5)))
+    b.add("sandstone", arch_wall(arcade_len, 5.0, 1.2, 2.4, 3.6, (0, 0, 0), arcade_yaw,
+                                 openings=int(arcade_len // 3.5)))
     b.add("slate", block((arcade_len, 1.6, 0.4), (0, 0, 5.0), arcade_yaw))
     # Bell tower with a dome.
     tx, ty = rng.uniform(-6, 6, 2)

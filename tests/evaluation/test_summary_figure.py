@@ -49,4 +49,5 @@ def test_the_summary_figure_is_written_and_results_md_has_one_average_row(trajec
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = markdown_table(summarise(trajectories, ["random", "oracle"]), ["random", "oracle"])
     assert table.count("average") == 1
-    assert len([line for line in table.splitlines() if line.startswith("| ")]) == 2 + 3 + 1  # header, rule, scenes, average
+    # header, rule, scenes, average
+    assert len([line for line in table.splitlines() if line.startswith("| ")]) == 2 + 3 + 1

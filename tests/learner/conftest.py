@@ -1,6 +1,5 @@
 """A small real memory (one tiny-preset explorer, 3 steps on the tiny castle) shared by the tests."""
 
-import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf

@@ -1,6 +1,5 @@
 """Rate limiter, warm-up, augmentation consistency, atomic checkpoint round trip, config errors."""
 
-import math
 
 import numpy as np
 import pytest
@@ -109,7 +108,10 @@ def test_colour_jitter_is_shared_by_an_items_frames():
     identity = colour_jitter(window, torch.tensor([1.0, 1.0, 1.0, 0.0]))
     torch.testing.assert_close(identity, window, atol=1e-6, rtol=0)
     hue_only = colour_jitter(window * 0.5 + 0.25, torch.tensor([1.0, 1.0, 1.0, 0.1]))
-    grey = lambda x: (x * torch.tensor([0.299, 0.587, 0.114]).view(3, 1, 1)).sum(-3)
+
+    def grey(x):
+        return (x * torch.tensor([0.299, 0.587, 0.114]).view(3, 1, 1)).sum(-3)
+
     torch.testing.assert_close(grey(hue_only), grey(window * 0.5 + 0.25), atol=1e-5, rtol=0)
 
 

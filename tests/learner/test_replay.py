@@ -146,14 +146,13 @@ def test_learner_follows_the_rate_limiter_and_checkpoints_round_trip(tiny_memory
         mine, theirs = learner.weights()[name], twin.weights()[name]
         assert all(torch.equal(mine[k], theirs[k]) for k in mine)
         assert twin.schedulers[name].last_epoch == learner.schedulers[name].last_epoch
-        assert twin.optimisers[name].state_dict()["state"].keys() == learner.optimisers[name].state_dict()["state"].keys()
+        assert (twin.optimisers[name].state_dict()["state"].keys()
+                == learner.optimisers[name].state_dict()["state"].keys())
     assert torch.equal(twin.generator.get_state(), learner.generator.get_state())
 
 
 def test_cube_initialisation_has_perfect_targets_and_lowers_the_occupancy_loss(tiny_memory):
-    import trimesh
     from learner.initialisation import cube_scene
-    from learner.config import InitialisationConfig
 
     config, settings, _, _ = _setup(tiny_memory, learner={"initialisation": {"iterations": 12, "proxies": 500,
                                                                              "surface_points": 500}})

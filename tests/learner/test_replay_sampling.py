@@ -42,7 +42,8 @@ def flown(compose_tiny, tmp_path_factory):
     scenes = ScenesConfig.from_cfg(plain)
     first = scenes.scenes[0]
     scene = build_scene(scene_mesh_for(first), first, scenes.camera, first.name)
-    explorer_cfg, models, memory = ExplorerConfig.from_cfg(plain), ModelsConfig.from_cfg(plain), MemoryConfig.from_cfg(plain)
+    explorer_cfg, models = ExplorerConfig.from_cfg(plain), ModelsConfig.from_cfg(plain)
+    memory = MemoryConfig.from_cfg(plain)
     url = str(tmp_path_factory.mktemp("flown") / "memory.zarr")
     store = MemoryStore.create(url, explorer_schema(explorer_cfg, models, scene.height, scene.width),
                                macarons_store_settings(explorer_cfg, scene.height, scene.width,

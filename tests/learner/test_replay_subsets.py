@@ -1,7 +1,6 @@
 """The memory keeps per step only the proxies the coverage replay can draw and the queries'
 histories; replay from them equals replay from every proxy's arrays as the explorer had them."""
 
-from dataclasses import replace
 
 import numpy as np
 import pytest

@@ -76,7 +76,8 @@ def surface_as_of(explorer: int, trajectory: int, step: int) -> dict[str, np.nda
 def begin(writer: MemoryWriter, weights_version: int = 0) -> int:
     trajectory = writer.next_trajectory
     return writer.begin_trajectory(
-        TrajectoryMeta(writer.explorer_id, scene=f"scene_{trajectory}", seed=trajectory, weights_version=weights_version),
+        TrajectoryMeta(writer.explorer_id, scene=f"scene_{trajectory}", seed=trajectory,
+                       weights_version=weights_version),
         slot_arrays(writer.explorer_id, trajectory),
         frame_arrays(writer.explorer_id, trajectory, 0),
     )

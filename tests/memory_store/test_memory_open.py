@@ -1,8 +1,6 @@
 """Opening: mismatched configs and damaged stores are refused with clear messages; check() finds damage."""
 
 import dataclasses
-import json
-import os
 
 import numpy as np
 import pytest
@@ -10,7 +8,7 @@ import zarr
 from zarr.storage import MemoryStore as ZarrMemoryStore
 
 from memory_store import (
-    ArraySpec, DamagedStoreError, MemorySampler, MemoryStore, MemoryWriter, NotAStoreError, SamplingKind,
+    DamagedStoreError, MemorySampler, MemoryStore, MemoryWriter, NotAStoreError, SamplingKind,
     Schema, StoreMismatchError, StoreSettings, check,
 )
 from memory_store.checking import main as check_main

@@ -147,7 +147,8 @@ def test_writer_killed_mid_step(tmp_path):
         batch = sampler.sample("step", 4)
         assert not np.any((batch.ids.trajectory == 1) & (batch.ids.step >= cut_at))
         window = sampler.sample("window", 4)
-        assert not np.any((window.ids.trajectory == 1) & (window.ids.frame + 1 > cut_at * tiny.SETTINGS.frames_per_step))
+        assert not np.any((window.ids.trajectory == 1)
+                          & (window.ids.frame + 1 > cut_at * tiny.SETTINGS.frames_per_step))
     with pytest.raises(KeyError):
         sampler.read("step", 0, 1, cut_at)
 

@@ -11,7 +11,8 @@ from tests.memory_store import memory_tiny as tiny
 
 KINDS = {
     "window": SamplingKind("window", ("rgb", "depth", "pose"), previous=2, following=1),
-    "step": SamplingKind("step", ("proxy", "occ_index", "occ_value", "history", "depth", "surface_xyz", "surface_step")),
+    "step": SamplingKind("step", ("proxy", "occ_index", "occ_value", "history", "depth",
+                                  "surface_xyz", "surface_step")),
 }
 
 
@@ -76,7 +77,8 @@ def test_bad_record_writes_nothing(store):
         ({"append": {"surface_xyz": np.zeros((300, 3)), "surface_step": np.zeros(300, np.int16)}}, "capacity is 200"),
     ]
     for change, message in cases:
-        changed = {**good.__dict__, **change, "frames": {**good.frames, "rgb": good.frames["rgb"] + 1, **change.get("frames", {})}}
+        changed = {**good.__dict__, **change,
+                   "frames": {**good.frames, "rgb": good.frames["rgb"] + 1, **change.get("frames", {})}}
         if "frames" in change:
             changed["frames"] = change["frames"]
         with pytest.raises(RecordError, match=message):

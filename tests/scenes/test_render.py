@@ -43,7 +43,8 @@ def test_plane_depth_matches_closed_form():
     np.testing.assert_array_equal(frame.mask, expected_mask)
     np.testing.assert_allclose(frame.depth, expected, rtol=1e-5)
     assert frame.depth.dtype == np.float32 and frame.rgb.dtype == np.uint8
-    np.testing.assert_array_equal(frame.rgb[~frame.mask], np.broadcast_to(Shading().sky_rgb, (int((~frame.mask).sum()), 3)))
+    np.testing.assert_array_equal(frame.rgb[~frame.mask],
+                                  np.broadcast_to(Shading().sky_rgb, (int((~frame.mask).sum()), 3)))
 
 
 def test_box_depth_matches_closed_form():

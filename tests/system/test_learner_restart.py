@@ -47,7 +47,8 @@ def _kill_learner_once_checkpointed(run_dir, min_updates: int, killed: dict, dea
             ready = path.is_file() and sum(load_checkpoint(path)["updates"].values()) >= min_updates
         except Exception:        # replaced while read: look again
             ready = False
-        learners = [pid for pid, command in _descendants(os.getpid()).items() if command.startswith("ray::LearnerActor")]
+        learners = [pid for pid, command in _descendants(os.getpid()).items()
+                    if command.startswith("ray::LearnerActor")]
         if ready and len(learners) == 1:
             os.kill(learners[0], signal.SIGKILL)
             killed["at"] = time.time()
@@ -93,4 +94,5 @@ def test_a_killed_learner_restarts_from_its_checkpoint(ray_session, tmp_path):
         assert max(versions) > killed["version"], (explorer, versions, killed)
     report = check(str(tmp_path / "memory.zarr"))
     assert report.ok, report
-    assert all(s.inserted_steps == STEPS for s in MemoryStore.open(tmp_path / "memory.zarr", read_only=True).stats().values())
+    stats = MemoryStore.open(tmp_path / "memory.zarr", read_only=True).stats()
+    assert all(s.inserted_steps == STEPS for s in stats.values())

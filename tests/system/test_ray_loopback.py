@@ -94,7 +94,8 @@ def is_loopback(address: str) -> bool:
 
 
 def test_the_parsing_tells_loopback_from_every_interface():
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as a, socket.socket(socket.AF_INET6, socket.SOCK_STREAM) as b:
+    with (socket.socket(socket.AF_INET, socket.SOCK_STREAM) as a,
+          socket.socket(socket.AF_INET6, socket.SOCK_STREAM) as b):
         a.bind(("127.0.0.1", 0))
         b.bind(("::", 0))
         a.listen()

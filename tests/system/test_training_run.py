@@ -140,9 +140,11 @@ def test_the_display_shows_the_memory_size_and_rereads_it_only_when_due(smoke_ru
     size = MemorySize(str(run_dir / "memory.zarr"), counts_every_s=2.0, bytes_every_s=30.0)
     walks = []
     original = MemoryStore.stored_bytes
-    monkeypatch.setattr(MemoryStore, "stored_bytes", lambda self, prefix="": walks.append(prefix) or original(self, prefix))
+    monkeypatch.setattr(MemoryStore, "stored_bytes",
+                        lambda self, prefix="": walks.append(prefix) or original(self, prefix))
     value = size.get(now=100.0)
-    assert value == {"committed_steps": sum(s.committed_steps for s in stats), "trajectories": sum(s.trajectories for s in stats),
+    assert value == {"committed_steps": sum(s.committed_steps for s in stats),
+                     "trajectories": sum(s.trajectories for s in stats),
                      "inserted_steps": summary["inserted_steps"], "bytes": original(store)}
     assert value["committed_steps"] == 2 * STEPS and value["trajectories"] == 2 and value["bytes"] > 0
     for now in (100.5, 110.0, 129.9):

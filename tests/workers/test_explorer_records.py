@@ -150,7 +150,8 @@ def test_stored_surface_order_is_a_z_order_permutation_within_each_step():
     rows = rng.permutation(50)[:17]                       # any S_t rows, e.g. S'_t's
     np.testing.assert_array_equal(stored[order.stored(rows)], np.concatenate([first, second])[rows])
     # Z-order: the code interleaves x, y, z bits (x lowest).
-    assert morton_codes(np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), np.zeros(3), np.ones(3), bits=1).tolist() == [1, 2, 4]
+    codes = morton_codes(np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), np.zeros(3), np.ones(3), bits=1)
+    assert codes.tolist() == [1, 2, 4]
 
 
 def test_a_store_of_the_previous_schema_is_refused_with_what_differs(tmp_path):
