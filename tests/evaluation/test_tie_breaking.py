@@ -58,10 +58,11 @@ def test_volumetric_keeps_moving_once_nothing_unknown_is_left_in_view(tmp_path):
     assert len(set(poses)) == len(poses) == 31
 
 
-@pytest.mark.parametrize("policy", ["volumetric", "oracle"])
-def test_baselines_fly_100_distinct_poses_on_a_shared_monument(policy):
-    """The symptom the rule fixed, on real data: a shared monument (tiny preset's sizes, its
-    first start), 100 steps; at least 90 of the 101 poses differ (the unvisited remain many)."""
+@pytest.mark.parametrize("scene_number", range(8))
+def test_baselines_fly_at_least_90_distinct_poses_on_every_shared_monument(scene_number):
+    """The symptom the rule fixed, on real data: every shared monument (tiny preset's sizes, its
+    first start), 100 steps; every baseline visits at least 90 distinct poses of the 101 (the
+    unvisited candidates remain many: a monument's grid has hundreds of poses)."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
@@ -70,18 +71,23 @@ def test_baselines_fly_100_distinct_poses_on_a_shared_monument(policy):
     from evaluation.runner import trajectory_seed
     from scenes.config import ScenesConfig
     from scenes.scene import build_scene, scene_mesh_for
+
     root = Path(__file__).resolve().parents[2]
     with initialize_config_dir(config_dir=str(root / "conf"), version_base=None):
         cfg = compose("config", overrides=["preset=tiny", "scene=monuments", "task=evaluate",
-                                           f"policy=[{policy}]", "evaluation.steps=100",
+                                           "policy=[random,volumetric,oracle]", "evaluation.steps=100",
                                            "evaluation.progress=false"])
     plain = OmegaConf.to_container(cfg, resolve=True)
     config = EvaluationConfig.from_dict(plain["evaluation"], policy=plain["policy"], seed=plain["seed"])
     scenes = ScenesConfig.from_cfg(plain)
-    first = scenes.scenes[4]  # the fortress: walls around an open court
-    scene = build_scene(scene_mesh_for(first), first, scenes.camera, first.name)
-    points = ground_truth_points(scene, config, 4)
-    trajectory = run_trajectory(scene, make_policy(policy, config), points, int(scene.start_poses[0]), config,
-                                seed=trajectory_seed(plain["seed"], 4, 0))
-    poses = trajectory.pose_indices.tolist()
-    assert len(poses) == 101 and len(set(poses)) >= 90, len(set(poses))
+    chosen = scenes.scenes[scene_number]
+    scene = build_scene(scene_mesh_for(chosen), chosen, scenes.camera, chosen.name)
+    assert int(scene.pose_grid.valid.sum()) > 200
+    points = ground_truth_points(scene, config, scene_number)
+    distinct = {}
+    for policy in config.policies:
+        trajectory = run_trajectory(scene, make_policy(policy, config), points, int(scene.start_poses[0]), config,
+                                    seed=trajectory_seed(plain["seed"], scene_number, 0))
+        assert len(trajectory.pose_indices) == 101
+        distinct[policy] = len(set(trajectory.pose_indices.tolist()))
+    assert min(distinct.values()) >= 90, (chosen.name, distinct)
