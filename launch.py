@@ -17,7 +17,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 
 EXIT_BAD_CONFIG = 2
 EXIT_BAD_INPUT = 3

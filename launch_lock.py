@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 
 RUN_LOCK = "run.lock"
 FORMAT = "macarons-lock/1"

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 
 
 def open_memory(plan, task: str, write: bool = True):

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 
 CONF = Path(__file__).resolve().parent / "conf"
 # What a resume may change: explorers, budget, Ray, the display and polling, fault injection.

@@ -43,7 +43,7 @@ def finished_trajectories(run_dir: Path) -> dict[int, int]:
                 raise ValueError(f"format {state.get('format')!r}, expected {RUN_STATE_FORMAT!r}")
             return {int(k): int(v) for k, v in state["finished_trajectories"].items()}
         except (ValueError, KeyError, TypeError, AttributeError) as error:
-            from conf_errors import ConfigError
+            from macarons_config.errors import ConfigError
 
             raise ConfigError("resume", f"{path} cannot be read ({error}); it counts the run's finished "
                                         f"trajectories for the budget") from error
@@ -82,7 +82,7 @@ def upgrade_trajectory_csv(path: Path) -> None:
     if header is None or tuple(header) == TRAJECTORY_FIELDS:
         return
     if not set(header) <= set(TRAJECTORY_FIELDS):
-        from conf_errors import ConfigError
+        from macarons_config.errors import ConfigError
 
         raise ConfigError("resume", f"{path} has columns {sorted(set(header) - set(TRAJECTORY_FIELDS))} "
                                     f"this version does not write")

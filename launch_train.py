@@ -18,7 +18,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from launch_memory import open_memory
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 
 VARIANTS = ("visibility", "backprojection")
 POLICIES = ("random", "volumetric", "oracle", "macarons", "macarons_perfect_depth",

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 # Each trained learned policy and its untrained control.

@@ -8,7 +8,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from evaluation.baselines import make_policy
 from evaluation.config import LEARNED_POLICIES, EvaluationConfig
 from evaluation.coverage import CoverageLengths, CoverageTracker

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from conf_errors import ConfigError, reject_unknown, section_mapping
+from macarons_config.errors import ConfigError, reject_unknown, section_mapping
 
 NETWORKS = ("depth", "occupancy", "coverage")
 

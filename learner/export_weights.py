@@ -19,7 +19,7 @@ from dataclasses import asdict
 from datetime import datetime, timezone
 from pathlib import Path
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from learner.checkpoint import CheckpointError, load_checkpoint
 from workers.weights_file import (MAX_BYTES, NAMES, WeightsFileError, fit_problems, half_parameters,
                                   write_weights)

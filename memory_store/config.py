@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from memory_store.schema import COMPRESSORS, SHUFFLES, Codec
 
 _SECTION = "memory"

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from conf_errors import ConfigError, reject_unknown, section_mapping
+from macarons_config.errors import ConfigError, reject_unknown, section_mapping
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 FAMILIES = ("castle", "temple", "village")

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from scenes.camera import AXES, intrinsics
 from scenes.config import CameraConfig, SceneConfig
 from scenes.mesh import SceneMesh

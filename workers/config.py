@@ -11,7 +11,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from workers.margins import MarginConfig
 
 _SECTION = "explorer"

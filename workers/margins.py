@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 
 SCHEDULES = ("arctan", "linear", "constant")
 

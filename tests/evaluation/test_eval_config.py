@@ -1,6 +1,6 @@
 import pytest
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from evaluation.config import EvaluationConfig, parse_policies
 
 SECTION = dict(n_points=2000, steps=8, n_starts=2, frames_per_step=2, sensor_range=1.0,

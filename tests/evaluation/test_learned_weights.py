@@ -12,7 +12,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from evaluation.config import EvaluationConfig
 from evaluation.learned_weights import REPOSITORY, announcements, learning_gains, weights_path
 from evaluation.reports import write_reports

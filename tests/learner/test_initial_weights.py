@@ -7,7 +7,7 @@ from dataclasses import replace
 import pytest
 import torch
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from launch_train import checked_initial_weights
 from learner.config import LearnerConfig
 from learner.learner import Learner

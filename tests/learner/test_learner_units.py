@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from learner.augmentation import (colour_jitter, flip_images, jitter_factors, mirror_history_bins,
                                   mirror_points, mirror_world_T_cam)
 from learner.checkpoint import CheckpointError, load_checkpoint, save_checkpoint

@@ -11,7 +11,7 @@ import torch
 from scipy import stats
 
 import memory_store.sampler as sampler_module
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from learner.config import LearnerConfig
 from learner.learner import Learner
 from learner.replay import LOSSES, replay_settings, sampling_kinds

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from memory_store import Codec, MemoryConfig
 
 PRESETS = Path(__file__).resolve().parents[2] / "conf" / "preset"

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from models.config import DepthNetConfig
 from models.cost_volume import depth_to_position, photometric_cost, plane_depths, position_to_depth
 from models.depth_hints import plane_sweep_hint

@@ -4,7 +4,7 @@ import pytest
 import torch
 import yaml
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from models.blocks import count_parameters
 from models.config import DepthNetConfig, ModelsConfig, OccupancyNetConfig
 from models.coverage_net import CoverageNet

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from scenes.config import PROJECT_ROOT, CameraConfig, SceneConfig, ScenesConfig
 from scenes.loading import mesh_from_trimesh
 from scenes.scene import build_scene, load_scenes

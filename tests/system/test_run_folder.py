@@ -11,7 +11,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from launch import EXIT_BAD_CONFIG, dispatch
 from launch_run_folder import OVERRIDES, task_of
 from learner.checkpoint import FORMAT

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from launch import EXIT_BAD_CONFIG
 from launch_lock import RUN_LOCK, acquire, memory_lock_path
 from launch_run_folder import Claim

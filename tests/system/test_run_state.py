@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from launch_supervisor import RUN_STATE, finished_trajectories, remaining_trajectories, write_run_state
 
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from launch import EXIT_BAD_CONFIG, _plain, dispatch
 from launch_supervisor import RUN_STATE, write_run_state
 from launch_memory import memory_depths, open_memory

@@ -6,7 +6,7 @@ import csv
 
 import pytest
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
 from launch_display import DIAGNOSTIC_COLUMNS, explorer_table
 from launch_supervisor import TRAJECTORY_FIELDS, last_diagnostics, trajectory_rows, upgrade_trajectory_csv

@@ -4,7 +4,7 @@ guard is tests/workers/test_rgb_only_guard.py)."""
 import numpy as np
 import pytest
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from scenes.camera import intrinsics
 from workers.config import ExplorerConfig
 from workers.networks import Networks

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from evaluation.config import EvaluationConfig
 from evaluation.runner import ground_truth_points, run_trajectory
 from workers.planner import MacaronsPlanner, PlannerSettings, make_planner

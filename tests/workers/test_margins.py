@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from conf_errors import ConfigError
+from macarons_config.errors import ConfigError
 from workers.margins import MarginConfig, carving_margin, schedule_fraction
 
 

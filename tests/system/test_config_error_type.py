@@ -3,7 +3,7 @@
 import pytest
 from omegaconf import OmegaConf
 
-from conf_errors import ConfigError, reject_unknown, section_mapping
+from macarons_config.errors import ConfigError, reject_unknown, section_mapping
 from learner.config import AugmentationConfig
 from scenes.config import CameraConfig
 
