@@ -176,7 +176,7 @@ def _plan(preset: str, workers: int, steps: int, folder: Path, threads: int | No
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from launch_train import plan_of
+    from macarons_launch.plan import plan_of
 
     overrides = [f"preset={preset}", f"workers={workers}", f"explorer.steps={steps}", "replay=frozen",
                  "train.log_coverage=false", f"run_dir={folder}"]
@@ -203,7 +203,7 @@ def run_outside_ray(preset: str, workers: int, steps: int, folder: Path, threads
     supervisor), started together once every scene is built, each writing its memory group."""
     import multiprocessing
 
-    from launch_memory import open_memory
+    from macarons_launch.memory import open_memory
 
     began = time.monotonic()
     plan = _plan(preset, workers, steps, folder, threads)

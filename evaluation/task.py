@@ -1,7 +1,7 @@
 """The `task=evaluate` body: fly every (scene, start, policy) item, write every output.
 
-launch.py only composes and validates the config, then calls ``run_task`` (with the Ray actors
-of launch_evaluate.py as its `fly` when workers > 1).
+The launch layer (macarons_launch/evaluate.py) only composes and validates the config, then calls
+``run_task`` (with its Ray actors as the `fly` when workers > 1).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def run_task(scenes_config, config: EvaluationConfig, run_dir: Path, stream=sys.
     coverage_<scene>.png and coverage_summary.png. Returns the trajectories and paths.
 
     fly(scenes_config, config, folder, items, progress) flies the items (evaluation.worker)
-    and returns their ItemResults in any order: fly_in_process, or launch_evaluate's Ray
+    and returns their ItemResults in any order: fly_in_process, or macarons_launch.evaluate's Ray
     actors for workers > 1. The results are put back in the serial order."""
     from evaluation.learned_weights import announcements
     from evaluation.runner import Progress

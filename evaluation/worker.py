@@ -2,7 +2,7 @@
 
 An evaluation is scene x start x policy. Each item is flown by an EvaluationWorker: in the
 driver's process (`workers=1`) or in one of N Ray actors (evaluation/actor.py, spread by
-launch_evaluate.py). A worker builds each scene and its ground-truth points once, the first time
+macarons_launch/evaluate.py). A worker builds each scene and its ground-truth points once, the first time
 an item needs it, writes the item's trajectory file and returns the trajectory; the driver puts
 them back in the serial order, so results are the same for any number of workers (timings
 apart). Trajectories run with one torch thread whatever the number of workers: parallelism is

@@ -178,7 +178,7 @@ class Learner:
             "updates": dict(self.updates), "version": self.version, "initialised": self.initialised,
             "last_loss": dict(self.last_loss), "seed": self.seed,
             # The training track, so that weights exported from this checkpoint say how they
-            # were trained and a run of another track refuses to continue it (launch_train.py).
+            # were trained and a run of another track refuses to continue it (macarons_launch/training.py).
             "track": self.config.track,
             "started_from": self.started_from,
             # Tensors and plain data only: checkpoints are read with weights_only=True.

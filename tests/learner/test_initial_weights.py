@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from macarons_config.errors import ConfigError
-from launch_train import checked_initial_weights
+from macarons_launch.plan import checked_initial_weights
 from learner.config import LearnerConfig
 from learner.learner import Learner
 from learner.replay import replay_settings

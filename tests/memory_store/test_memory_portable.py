@@ -150,15 +150,15 @@ def test_a_memory_is_not_reopened_with_the_other_setting(stores):
 
 def test_a_run_with_memory_portable_creates_a_portable_memory(tmp_path):
     """The launch layer's memory: memory.portable=true stamps and writes the portable schema."""
-    from launch import _plain
-    from launch_memory import open_memory
-    from launch_train import plan_of
+    from macarons_launch.config import plain_config
+    from macarons_launch.memory import open_memory
+    from macarons_launch.plan import plan_of
 
     stores = {}
     for portable in (False, True):
         run_dir = tmp_path / f"portable_{portable}"
         with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
-            plain = _plain(compose("config", overrides=["preset=tiny", f"run_dir={run_dir}",
+            plain = plain_config(compose("config", overrides=["preset=tiny", f"run_dir={run_dir}",
                                                         f"memory.portable={str(portable).lower()}"]))
         stores[portable] = open_memory(plan_of(plain, run_dir, False, "train"), "train")
     assert stores[True].schema == stores[False].schema.portable() != stores[False].schema

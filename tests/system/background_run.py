@@ -39,7 +39,7 @@ class BackgroundRun:
 
     def end(self) -> None:
         """Kill the driver if it still runs, and stop what its session recorded (only that)."""
-        from launch_processes import stop_leftovers
+        from macarons_launch.processes import stop_leftovers
 
         if self.process.poll() is None:
             self.signal(signal.SIGKILL)

@@ -7,7 +7,7 @@ import pytest
 def ray_session():
     import ray
 
-    from launch_train import start_local_ray
+    from macarons_launch.ray_local import start_local_ray
 
     start_local_ray(2)  # as a run starts its own: on the loopback interface only
     yield

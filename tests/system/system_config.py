@@ -1,5 +1,5 @@
-"""Composing the project's config for in-process runs of launch.dispatch, and run folders made
-without Ray for the tests of what a launch accepts."""
+"""Composing the project's config for in-process runs of macarons_launch.tasks.dispatch, and run
+folders made without Ray for the tests of what a launch accepts."""
 
 from pathlib import Path
 
@@ -14,9 +14,9 @@ def compose_config(*overrides):
 
 
 def run_command(*overrides):
-    """launch.dispatch as `python launch.py <overrides>` runs it: with the overrides as the
+    """dispatch as `python launch.py <overrides>` runs it: with the overrides as the
     command line's (a resume reads its overrides as changes to the run's own command)."""
-    from launch import dispatch
+    from macarons_launch.tasks import dispatch
 
     return dispatch(compose_config(*overrides), overrides=list(overrides))
 
@@ -30,14 +30,14 @@ def make_run(folder):
     stops at once ("budget already reached")."""
     from omegaconf import OmegaConf
 
-    from launch import _plain
-    from launch_memory import open_memory
-    from launch_run_folder import OVERRIDES
-    from launch_supervisor import write_run_state
-    from launch_train import plan_of
+    from macarons_launch.config import plain_config
+    from macarons_launch.memory import open_memory
+    from macarons_launch.run_folder import OVERRIDES
+    from macarons_launch.recorder import write_run_state
+    from macarons_launch.plan import plan_of
 
     line = [*RUN, f"run_dir={folder}"]
-    plain = _plain(compose_config(*line))
+    plain = plain_config(compose_config(*line))
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
     (folder / OVERRIDES).write_text(OmegaConf.to_yaml(OmegaConf.create(line)))

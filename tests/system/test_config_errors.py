@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from launch import EXIT_BAD_CONFIG, dispatch
+from macarons_launch.tasks import EXIT_BAD_CONFIG, dispatch
 
 from system_config import ROOT, compose_config
 

@@ -10,15 +10,17 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from launch import EXIT_BAD_CONFIG, _plain, dispatch
-from launch_train import open_memory, plan_of
+from macarons_launch.tasks import EXIT_BAD_CONFIG, dispatch
+from macarons_launch.config import plain_config
+from macarons_launch.memory import open_memory
+from macarons_launch.plan import plan_of
 
 from system_config import LocalLink, compose_config
 
 
 def plan_for(run_dir, *overrides, task="train"):
     cfg = compose_config("preset=tiny", f"run_dir={run_dir}", *overrides)
-    return plan_of(_plain(cfg), run_dir, False, task), _plain(cfg)
+    return plan_of(plain_config(cfg), run_dir, False, task), plain_config(cfg)
 
 
 def test_replay_of_a_memory_with_a_truncated_commit_table_stops_before_ray_naming_the_file(tmp_path, capsys):

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from launch import EXIT_BAD_CONFIG, EXIT_BAD_INPUT, dispatch
+from macarons_launch.tasks import EXIT_BAD_CONFIG, EXIT_BAD_INPUT, dispatch
 
 from system_config import ROOT, compose_config
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from launch import expand_aliases
+from macarons_launch.command_line import expand_aliases
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -8,7 +8,7 @@ import signal
 import threading
 import time
 
-from launch import dispatch
+from macarons_launch.tasks import dispatch
 from learner.checkpoint import load_checkpoint
 from memory_store import MemoryStore, check
 

@@ -10,7 +10,7 @@ import subprocess
 import sys
 import time
 
-from launch_processes import FORMAT, RECORD, ProcessRecord, boot_id, descendants, stop_leftovers
+from macarons_launch.processes import FORMAT, RECORD, ProcessRecord, boot_id, descendants, stop_leftovers
 
 from background_run import UNTIL_STOPPED, BackgroundRun
 from system_config import ROOT

@@ -1,12 +1,12 @@
 """When stdout is not a terminal, training and evaluation print plain lines: one per finished
-trajectory, and a heartbeat at most every 30 s (launch_display.Heartbeat, evaluation.runner)."""
+trajectory, and a heartbeat at most every 30 s (macarons_launch.display.Heartbeat, evaluation.runner)."""
 
 import io
 
 import numpy as np
 
 from evaluation.runner import Progress, Trajectory
-from launch_display import Heartbeat, heartbeat_line
+from macarons_launch.display import Heartbeat, heartbeat_line
 
 
 class Clock:

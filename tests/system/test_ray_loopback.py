@@ -1,6 +1,6 @@
 """A local run's Ray listens on the loopback interface only.
 
-A driver process started here runs the project's local Ray start (launch_train.start_local_ray)
+A driver process started here runs the project's local Ray start (macarons_launch.ray_local.start_local_ray)
 and one actor; then every listening TCP socket owned by that driver or a process below it (GCS,
 raylet, dashboard and runtime-env agents, monitors, workers) is read from /proc: the sockets of
 /proc/net/tcp and tcp6 matched by inode with each process's /proc/<pid>/fd. No other process of
@@ -16,13 +16,13 @@ import subprocess
 import sys
 import time
 
-from launch_processes import descendants
+from macarons_launch.processes import descendants
 from system_config import ROOT
 
 DRIVER = """
 import os, sys
 import ray
-from launch_train import start_local_ray
+from macarons_launch.ray_local import start_local_ray
 
 start_local_ray(1)
 

@@ -12,8 +12,8 @@ import torch
 from omegaconf import OmegaConf
 
 from macarons_config.errors import ConfigError
-from launch import EXIT_BAD_CONFIG, dispatch
-from launch_run_folder import OVERRIDES, task_of
+from macarons_launch.tasks import EXIT_BAD_CONFIG, dispatch
+from macarons_launch.run_folder import OVERRIDES, task_of
 from learner.checkpoint import FORMAT
 
 from system_config import ROOT, compose_config, make_run, run_command, snapshot

@@ -12,15 +12,15 @@ import sys
 import pytest
 
 from macarons_config.errors import ConfigError
-from launch import EXIT_BAD_CONFIG
-from launch_lock import RUN_LOCK, acquire, memory_lock_path
-from launch_run_folder import Claim
+from macarons_launch.tasks import EXIT_BAD_CONFIG
+from macarons_launch.lock import RUN_LOCK, acquire, memory_lock_path
+from macarons_launch.run_folder import Claim
 
 from system_config import ROOT, make_run, snapshot
 
 HOLD = """
 import sys
-from launch_lock import acquire
+from macarons_launch.lock import acquire
 held = [acquire(path, "it", "run_dir") for path in sys.argv[1:]]
 print("held", flush=True)
 sys.stdin.read()

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from macarons_config.errors import ConfigError
-from launch_supervisor import RUN_STATE, finished_trajectories, remaining_trajectories, write_run_state
+from macarons_launch.recorder import RUN_STATE, finished_trajectories, remaining_trajectories, write_run_state
 
 
 def test_state_file_round_trip_and_remaining_budget(tmp_path):

@@ -9,8 +9,8 @@ import socket
 import subprocess
 import sys
 
-from launch import EXIT_BAD_CONFIG
-from launch_signals import EXIT_TERMINATED
+from macarons_launch.tasks import EXIT_BAD_CONFIG
+from macarons_launch.signals import EXIT_TERMINATED
 from learner.checkpoint import load_checkpoint
 
 from background_run import UNTIL_STOPPED, BackgroundRun

@@ -2,7 +2,7 @@
 
 import pytest
 
-from launch_train import thread_counts
+from macarons_launch.plan import thread_counts
 
 
 @pytest.mark.parametrize("cpus, workers, frozen, expected", [

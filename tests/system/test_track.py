@@ -11,17 +11,19 @@ import torch
 from omegaconf import OmegaConf
 
 from macarons_config.errors import ConfigError
-from launch import EXIT_BAD_CONFIG, _plain, dispatch
-from launch_supervisor import RUN_STATE, write_run_state
-from launch_memory import memory_depths, open_memory
-from launch_train import plan_of, track_line
+from macarons_launch.tasks import EXIT_BAD_CONFIG, dispatch
+from macarons_launch.config import plain_config
+from macarons_launch.recorder import RUN_STATE, write_run_state
+from macarons_launch.memory import memory_depths, open_memory
+from macarons_launch.plan import plan_of
+from macarons_launch.display import track_line
 
 from system_config import LocalLink, compose_config
 
 
 def plan_for(tmp_path, *overrides, task="train"):
     cfg = compose_config("preset=tiny", f"run_dir={tmp_path}", *overrides)
-    return plan_of(_plain(cfg), tmp_path, False, task), _plain(cfg)
+    return plan_of(plain_config(cfg), tmp_path, False, task), plain_config(cfg)
 
 
 def test_default_is_rgb_only(tmp_path):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from launch import dispatch
+from macarons_launch.tasks import dispatch
 from memory_store import MemoryStore, check
 
 from system_config import ROOT, compose_config, run_command
@@ -132,7 +132,7 @@ def test_training_trajectories_log_their_learning_diagnostics(smoke_run):
 
 
 def test_the_display_shows_the_memory_size_and_rereads_it_only_when_due(smoke_run, monkeypatch):
-    from launch_display import MemorySize, learner_caption
+    from macarons_launch.display import MemorySize, learner_caption
 
     run_dir, summary = smoke_run
     store = MemoryStore.open(run_dir / "memory.zarr", read_only=True)

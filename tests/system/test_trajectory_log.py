@@ -8,8 +8,8 @@ import pytest
 
 from macarons_config.errors import ConfigError
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
-from launch_display import DIAGNOSTIC_COLUMNS, explorer_table
-from launch_supervisor import TRAJECTORY_FIELDS, last_diagnostics, trajectory_rows, upgrade_trajectory_csv
+from macarons_launch.display import DIAGNOSTIC_COLUMNS, explorer_table
+from macarons_launch.recorder import TRAJECTORY_FIELDS, last_diagnostics, trajectory_rows, upgrade_trajectory_csv
 
 
 def test_the_csv_closes_with_the_diagnostics_and_reads_them_back_as_numbers(tmp_path):

@@ -11,11 +11,11 @@ changes nothing); for a run made before that file existed, the group option's ke
 as the option sets them. A launch with `run_dir=<a folder holding a run>` and no `resume` is
 accepted only if its whole config agrees with the run's, outside the same changeable keys.
 
-Then the launch claims the folder (launch_lock: the run folder, and the memory it writes) and
+Then the launch claims the folder (lock: the run folder, and the memory it writes) and
 runs its remaining checks under that lock; a refusal releases it and removes what the claim
 created (lock files, folders that did not exist), so a refused launch leaves the folder as it
 found it. Once accepted, the Ray processes a dead earlier session of the folder left running
-are stopped (launch_processes).
+are stopped (processes).
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from macarons_config.errors import ConfigError
+from macarons_launch.config import CONF, plain_config, run_dir_of
 
-CONF = Path(__file__).resolve().parent / "conf"
 # What a resume may change: explorers, budget, Ray, the display and polling, fault injection.
 CHANGEABLE_ON_RESUME = ("workers", "budget", "ray", "train", "fault")
 # Where the run is, not what it computes.
@@ -40,19 +40,6 @@ class _Absent:
 
 
 ABSENT = _Absent()
-
-
-def command_overrides() -> list[str] | None:
-    """The command line's overrides when Hydra launched this job (None otherwise)."""
-    from hydra.core.hydra_config import HydraConfig
-
-    if not HydraConfig.initialized():
-        return None
-    return [str(line) for line in HydraConfig.get().overrides.task]
-
-
-def _plain(node):
-    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
 
 
 def task_of(cfg) -> str | None:
@@ -75,15 +62,13 @@ def resolved_config(cfg, overrides: list[str] | None) -> tuple[dict, Path, bool]
     a new launch into a folder holding a different run, is refused (ConfigError). `overrides`:
     the command line's; None (a caller that composed the config itself) compares the whole
     composed config."""
-    plain = _plain(cfg)
+    plain = plain_config(cfg)
     resume = plain.get("resume")
     if resume is None:
-        from launch import run_dir_of
-
         run_dir = run_dir_of(cfg)
         saved = run_dir / "config.yaml"
         if saved.is_file():
-            run = _plain(OmegaConf.load(saved))
+            run = plain_config(OmegaConf.load(saved))
             changes = differences(run, plain, set(leaves(plain)) | set(leaves(run)))
             if changes:
                 raise ConfigError("run_dir", f"{run_dir} holds a run whose config differs from this command's in "
@@ -97,7 +82,7 @@ def resolved_config(cfg, overrides: list[str] | None) -> tuple[dict, Path, bool]
     if plain.get("run_dir") and Path(str(plain["run_dir"])).expanduser().resolve() != folder:
         raise ConfigError("run_dir", f"resume={folder} continues the run in its own folder; drop "
                                      f"run_dir={plain['run_dir']}")
-    base = _plain(OmegaConf.load(saved))
+    base = plain_config(OmegaConf.load(saved))
     if not (folder / "memory.zarr").exists() and not (base.get("memory") or {}).get("url"):
         raise ConfigError("resume", f"{folder} holds no memory.zarr to continue")
     original = folder / OVERRIDES
@@ -218,7 +203,7 @@ class Claim:
     give it back as it was; accept(): the run goes ahead; release(): at the end of the run."""
 
     def __init__(self, run_dir: Path, memory_url: str | None, key: str):
-        from launch_lock import RUN_LOCK, acquire, memory_lock_path
+        from macarons_launch.lock import RUN_LOCK, acquire, memory_lock_path
 
         self.run_dir = Path(run_dir)
         self.created: list[Path] = []
@@ -250,8 +235,8 @@ class Claim:
 
     def accept(self) -> list[str]:
         """Console lines: stale locks taken over, leftover processes of a dead session stopped."""
-        from launch_lock import describe as holder
-        from launch_processes import stop_leftovers
+        from macarons_launch.lock import describe as holder
+        from macarons_launch.processes import stop_leftovers
 
         lines = [f"{lock.path}: took over the lock of {holder(lock.previous)}, which has ended"
                  for lock in self.locks if lock.previous]

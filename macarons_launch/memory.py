@@ -1,5 +1,5 @@
 """The memory a training or replay run uses: opened or created, checked against the explorer
-config and against the run's training track (launch_train.SystemPlan gives the settings)."""
+config and against the run's training track (plan.SystemPlan gives the settings)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,9 @@
-"""The live display of a training run (rich, on a terminal): a row per explorer with the
-learning diagnostics of its trajectory in flight, the learner's line, and what the memory holds
-(MemorySize re-reads it at a bounded rate). When stdout is not a terminal (a log file, CI, nohup,
-a batch scheduler), Heartbeat prints one plain line at most every 30 s instead."""
+"""The console of a training run. The live display (rich, on a terminal): a row per explorer
+with the learning diagnostics of its trajectory in flight, the learner's line, and what the
+memory holds (MemorySize re-reads it at a bounded rate). When stdout is not a terminal (a log
+file, CI, nohup, a batch scheduler), Heartbeat prints one plain line at most every 30 s instead.
+Beside them, the run's own lines: its track, each finished trajectory, the final summary.
+RunConsole is what the supervisor calls."""
 
 from __future__ import annotations
 
@@ -78,7 +80,7 @@ class Display:
         if self.live is not None:
             self.live.__exit__(*exc)
 
-    def update(self, progress: dict, status: dict, trajectories: dict, memory: dict | None = None) -> None:
+    def update(self, progress: dict, status: dict, memory: dict | None = None) -> None:
         if self.live is None:
             return
         table = explorer_table(progress)
@@ -140,3 +142,84 @@ class Heartbeat:
         now = self.clock()
         self.last = now
         print(heartbeat_line(progress, status, memory, now - self.began), file=self.stream, flush=True)
+
+
+class RunConsole:
+    """What the supervisor shows while it watches a run: within `with`, the live display when
+    the run shows progress on a terminal (train.progress), else the heartbeat (both made on
+    entering, so the heartbeat counts time from the watch's start); a line per finished
+    trajectory; what the memory holds (MemorySize of the run's memory)."""
+
+    def __init__(self, progress: bool, memory_url: str):
+        self.progress = progress
+        self.memory_size = MemorySize(memory_url)
+        self.display: Display | None = None
+        self.heartbeat: Heartbeat | None = None
+
+    def __enter__(self):
+        self.display = Display(self.progress and sys.stdout.isatty())
+        self.heartbeat = Heartbeat(not self.display.enabled)
+        self.display.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self.display.__exit__(*exc)
+
+    def update(self, progress: dict, status: dict) -> None:
+        """The explorers' progress and the learner's status, as last polled."""
+        self.display.update(progress, status, self.memory_size.get() if self.display.enabled else None)
+        if self.heartbeat.due():
+            self.heartbeat.update(progress, status, self.memory_size.get())
+
+    def memory_now(self) -> dict:
+        """What the memory holds, read now (not at the display's bounded rate)."""
+        return self.memory_size.get(now=float("inf"))
+
+    @staticmethod
+    def trajectory_finished(summary: dict) -> None:
+        print(trajectory_line(summary), flush=True)
+
+
+def trajectory_line(summary: dict) -> str:
+    """The console line of a finished trajectory (an explorer's summary of it)."""
+    return (f"explorer {summary['explorer']} finished trajectory {summary['trajectory']} on {summary['scene']}: "
+            f"{summary['steps']} steps, {summary['steps_per_s']:.2f} steps/s, weights {summary['weights_versions']}"
+            + (f", AUC {summary['auc']:.3f}" if "auc" in summary else ""))
+
+
+def track_line(plan, plain: dict) -> str:
+    """The console line that names the run's track (and what the perfect-depth track changes)."""
+    if plan.track == "rgb":
+        return "track rgb: explorers perceive depth with the depth network (RGB only)"
+    asked = (plain.get("replay") or {}).get("depth")
+    return (f"track perfect_depth (ablation, the paper's MACARONS-NBV setting): explorers perceive the "
+            f"renderer's depth; the depth network is not trained (replay.depth {asked} -> 0), occupancy "
+            f"and coverage learn from perfect depth")
+
+
+def summary_lines(summary: dict, plan) -> str:
+    """The console's account of a finished run (recorder.write_summary's summary)."""
+    learner = summary.get("learner") or {}
+    lines = [f"run finished ({summary['reason']}) in {summary['seconds']:.0f} s, track {plan.track}",
+             f"  trajectories finished per explorer, all sessions of the run: "
+             f"{summary.get('finished_trajectories') or {}}",
+             f"  steps committed: {summary['inserted_steps']} (this run: "
+             f"{summary['inserted_steps'] - summary['inserted_steps_before']})",
+             f"  updates: {learner.get('updates')}  weights version {learner.get('version')}",
+             f"  last losses: {learner.get('last_loss')}"]
+    aucs = [t["auc"] for t in summary["trajectories"] if t.get("auc") is not None]
+    if aucs:
+        lines.append("  AUC of the last training trajectories (ground truth): "
+                     + ", ".join(f"{a:.3f}" for a in aucs[-plan.workers:]))
+    diagnostics = summary.get("diagnostics")
+    if diagnostics:
+        lines.append("  learning diagnostics of each explorer's last trajectory (ground truth, mean): "
+                     + ", ".join(f"{key} {'-' if value is None else f'{value:.3f}'}"
+                                 for key, value in diagnostics.items()))
+    memory = summary.get("memory")
+    if memory:
+        lines.append(f"  memory: {memory['committed_steps']} steps in {memory['trajectories']} kept trajectories, "
+                     f"{memory['bytes'] / 2**20:.1f} MiB")
+    lines.append(f"  written to {plan.run_dir} (memory {plan.memory_url}, checkpoints/, metrics/, "
+                 f"tensorboard/, summary.json)")
+    return "\n".join(lines)

@@ -1,0 +1,57 @@
+"""The command line of launch.py, before Hydra reads it: the shorthands Hydra cannot express
+(expand_aliases), and Hydra's refusals of an override turned into configuration errors
+(command_line_error)."""
+
+from __future__ import annotations
+
+from macarons_launch.config import CONF
+
+
+def expand_aliases(argv: list[str]) -> list[str]:
+    """Command-line shorthands Hydra cannot express: ``memory=<path>`` names the memory to
+    use (``memory.url=<path>``), since ``memory`` itself is the preset's section of the
+    memory store's settings. A dict value (``memory={...}``) is left to Hydra."""
+    expanded = []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if sep and key in ("memory", "+memory", "++memory") and value and not value.startswith("{"):
+            arg = f"memory.url={value}"
+        expanded.append(arg)
+    return expanded
+
+
+def command_line_error(argv: list[str]) -> str | None:
+    """Hydra's refusal of an override (an unknown key, an unknown group option, bad syntax), or
+    None. Hydra itself reports those with exit status 1 once it runs; composing the overrides
+    first gives them exit status 2, as every other configuration error. Each value of a sweep
+    (`-m a=1,2`) is composed; `hydra` settings and Hydra's own flags are left to Hydra."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    if any(arg.startswith("-") and arg not in ("-m", "--multirun") for arg in argv):
+        return None
+    lines = [arg for arg in argv if not arg.startswith("-")]
+    try:
+        parsed = [o for o in OverridesParser.create().parse_overrides(lines)
+                  if not o.key_or_group.startswith("hydra")]
+        choices = []
+        for override in parsed:
+            if not override.is_sweep_override():
+                choices.append([override.input_line])
+                continue
+            try:
+                values = list(override.sweep_string_iterator())
+            except Exception:                  # an interval (a sweeper's search space): any number
+                values = ["null"]
+            choices.append([f"{override.get_key_element()}={value}" for value in values])
+        first = [options[0] for options in choices]
+        variants = [first] + [first[:i] + [option] + first[i + 1:]
+                              for i, options in enumerate(choices) for option in options[1:]]
+        with initialize_config_dir(config_dir=str(CONF), version_base=None):
+            for variant in variants:
+                compose("config", overrides=variant)
+    except (HydraException, OmegaConfBaseException) as error:
+        return str(error)
+    return None

@@ -1,0 +1,94 @@
+"""task=evaluate: the evaluation's config read and checked, the run folder's config.yaml
+written, and evaluation.task.run_task called, in this process (workers=1) or over N Ray actors
+(workers > 1: the items of evaluation.worker spread over evaluation/actor.py's actors, each given
+its next item as soon as it returns one). Wiring only; what an item is and how it is flown lives
+in the evaluation room."""
+
+from __future__ import annotations
+
+import os
+
+from omegaconf import DictConfig, OmegaConf
+
+from macarons_config.errors import ConfigError
+from macarons_launch.config import plain_config, run_dir_of
+from macarons_launch.scene_checks import check_scene_files
+
+
+def evaluate_task(cfg: DictConfig, overrides=None) -> None:
+    from evaluation.config import EvaluationConfig
+    from scenes.config import ScenesConfig
+
+    plain = plain_config(cfg)
+    config = EvaluationConfig.from_cfg(plain)
+    scenes_config = ScenesConfig.from_cfg(plain)
+    check_scene_files(scenes_config)
+    run_dir = run_dir_of(cfg)
+    saved = run_dir / "config.yaml"
+    other = OmegaConf.load(saved).get("task_name") if saved.is_file() else None
+    if other not in (None, "evaluate"):
+        raise ConfigError("run_dir", f"{run_dir} holds a task={other} run; an evaluation would overwrite its "
+                                     f"config.yaml: use another run_dir")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+
+    workers = plain.get("workers")
+    if workers is None:
+        workers = os.cpu_count() or 1           # evaluation's default: every core
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError("workers", f"must be an integer >= 1 (evaluation workers) or null (every core), "
+                                     f"got {workers!r}")
+    from evaluation.task import run_task
+
+    if workers == 1:
+        run_task(scenes_config, config, run_dir)
+    else:
+        print(f"evaluation over {workers} Ray actors", flush=True)
+        run_task(scenes_config, config, run_dir, fly=fly_on_ray(workers, run_dir))
+
+
+def fly_on_ray(workers: int, run_dir):
+    """A `fly` for evaluation.task.run_task that uses `workers` actors of a local Ray of this
+    run's own (on the loopback interface; Ray's log lines to <run_dir>/logs/ray.log), or of the
+    Ray already running in this process."""
+
+    def fly(scenes_config, config, folder, items, progress):
+        import ray
+
+        from evaluation.actor import remote_evaluator
+        from macarons_launch.ray_local import close_ray_log, ray_log_file, start_local_ray
+
+        owned = not ray.is_initialized()
+        if owned:
+            start_local_ray(max(workers, os.cpu_count() or 1), configure_logging=False)
+        log = ray_log_file(run_dir) if owned else None
+        try:
+            actors = [remote_evaluator(scenes_config, config, str(folder)) for _ in range(min(workers, len(items)))]
+            queue, pending, results = list(items), {}, []
+
+            def submit(actor):
+                if queue:
+                    pending[actor.run.remote(queue.pop(0))] = actor
+
+            with progress:
+                for actor in actors:
+                    submit(actor)
+                while pending:
+                    ready, _ = ray.wait(list(pending), num_returns=1, timeout=5.0)
+                    progress.beat(len(results), len(items))
+                    for ref in ready:
+                        actor = pending.pop(ref)
+                        result = ray.get(ref)
+                        results.append(result)
+                        trajectory = result.trajectory
+                        progress.trajectory_done(config.steps, f"{trajectory.scene_name} / {trajectory.policy} / "
+                                                               f"start {trajectory.start_number}")
+                        progress.finished(trajectory, len(results), len(items))
+                        submit(actor)
+            return results
+        finally:
+            if owned:
+                ray.shutdown()
+            close_ray_log(log)
+
+    return fly

@@ -1,0 +1,141 @@
+"""What a training or replay run does, read and checked in full before Ray starts: every
+room's typed config from the plain dict, the learner's and the explorers' specs, the budget, how
+Ray runs and how many torch threads each process gets (SystemPlan, plan_of)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from macarons_config.errors import ConfigError
+from macarons_launch.config import ROOT
+from macarons_launch.scene_checks import check_scene_files
+
+
+@dataclass(frozen=True)
+class SystemPlan:
+    """What a run does, fully validated: specs of the learner and explorers, budget, Ray."""
+
+    run_dir: Path
+    memory_url: str
+    learner: object
+    explorer: object
+    workers: int
+    budget: object
+    ray_address: str | None
+    ray_cpus: int | None
+    poll_s: float
+    progress: bool
+    resumed: bool
+    # The training track (workers.config.TRACKS): "rgb", or the "perfect_depth" ablation.
+    track: str = "rgb"
+    ray_log_to_console: bool = False
+
+
+def checked_initial_weights(given: str, models, preset: str | None) -> Path:
+    """The absolute path of learner.initial_weights (as given, else relative to the repository),
+    refused before Ray starts when it is missing or does not fit the configured models."""
+    from workers.networks import Networks
+    from workers.weights_file import WeightsFileError
+
+    path = Path(given).expanduser()
+    if not path.is_absolute() and not path.exists():
+        path = ROOT / path
+    if not path.is_file():
+        raise ConfigError("learner.initial_weights", f"no weights file at {given!r}")
+    try:
+        Networks.load(path, models, preset)
+    except WeightsFileError as error:
+        raise ConfigError("learner.initial_weights", str(error)) from error
+    return path.resolve()
+
+
+def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
+    """Every room's config from the plain dict; raises ConfigError naming the key."""
+    from evaluation.config import EvaluationConfig
+    from learner.config import BudgetConfig, LearnerConfig
+    from learner.replay import replay_settings
+    from learner.service import LearnerSpec
+    from memory_store.config import MemoryConfig
+    from models.config import ModelsConfig
+    from scenes.config import ScenesConfig
+    from workers.config import ExplorerConfig
+    from workers.service import ExplorerSpec
+
+    workers = plain.get("workers")
+    if workers is None:
+        workers = 1                      # training's default: one explorer
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < (1 if task == "train" else 0):
+        raise ConfigError("workers", f"must be an integer >= 1 (explorers to run), got {workers!r}")
+    seed = plain.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ConfigError("seed", f"must be an integer, got {seed!r}")
+    learner_config = LearnerConfig.from_cfg(plain)
+    models = ModelsConfig.from_cfg(plain)
+    explorer = ExplorerConfig.from_cfg(plain)
+    if learner_config.track != explorer.track:
+        raise ConfigError("track", f"read as {learner_config.track!r} by the learner and {explorer.track!r} "
+                                   f"by the explorers")
+    memory = MemoryConfig.from_cfg(plain)
+    scenes = ScenesConfig.from_cfg(plain)
+    check_scene_files(scenes)
+    if learner_config.augmentation.mirror_probability > 0 and models.history.azimuth_bins % 2:
+        raise ConfigError("learner.augmentation.mirror_probability",
+                          f"mirroring needs an even models.history.azimuth_bins, got {models.history.azimuth_bins}")
+    budget = BudgetConfig.from_dict(plain.get("budget"))
+    train = dict(plain.get("train") or {})
+    ray_section = dict(plain.get("ray") or {})
+    log_to_console = ray_section.get("log_to_console", False)
+    if not isinstance(log_to_console, bool):
+        raise ConfigError("ray.log_to_console", f"must be true or false, got {log_to_console!r}")
+    cpus = ray_section.get("num_cpus")
+    if cpus is not None and (isinstance(cpus, bool) or not isinstance(cpus, int) or cpus < 1):
+        raise ConfigError("ray.num_cpus", f"must be an integer >= 1 or null, got {cpus!r}")
+    for who in ("explorer", "learner"):
+        value = ray_section.get(f"{who}_threads")
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ConfigError(f"ray.{who}_threads", f"must be an integer >= 1 or null (automatic), got {value!r}")
+    threads = thread_counts(cpus or os.cpu_count() or 1, workers if task == "train" else 0,
+                            learner_config.replay.frozen, ray_section.get("explorer_threads"),
+                            ray_section.get("learner_threads"))
+    # Ground truth the explorers log, never train on: the coverage curve (train.log_coverage)
+    # and the learning diagnostics (evaluation.diagnostics_every), both by the evaluation's protocol.
+    evaluation = None
+    if task == "train" and (plain.get("evaluation") is not None or train.get("log_coverage", False)):
+        evaluation = EvaluationConfig.from_dict(plain.get("evaluation"), policy="random", seed=seed)
+    coverage = evaluation.coverage if evaluation is not None and train.get("log_coverage", False) else None
+    diagnostics = evaluation.diagnostics if evaluation is not None else None
+    url = memory.url or str(run_dir / "memory.zarr")
+    fault = plain.get("fault")
+    if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
+        raise ConfigError("fault", f"must be null or {{explorer: i, after_steps: s}}, got {fault!r}")
+    settings = replay_settings(explorer, models, scenes.camera, learner_config.augmentation)
+    if learner_config.initial_weights is not None:
+        learner_config = replace(learner_config, initial_weights=str(
+            checked_initial_weights(learner_config.initial_weights, models, plain.get("preset_name"))))
+    learner_spec = LearnerSpec(config=learner_config, settings=settings, memory=memory, memory_url=url,
+                               run_dir=str(run_dir), seed=seed, stop_when_caught_up=(task == "replay"),
+                               threads=threads["learner"])
+    explorer_spec = ExplorerSpec(explorer=explorer, models=models, memory=memory, scenes=scenes,
+                                 memory_url=url, run_dir=str(run_dir), workers=max(workers, 1), seed=seed,
+                                 coverage=coverage, fault=fault, threads=threads["explorer"],
+                                 profile_dir=ray_section.get("profile_dir"), diagnostics=diagnostics)
+    return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
+                      workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
+                      ray_log_to_console=log_to_console,
+                      poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
+                      resumed=resumed, track=explorer.track)
+
+
+def thread_counts(cpus: int, workers: int, frozen: bool, explorer: int | None = None,
+                  learner: int | None = None) -> dict[str, int]:
+    """Torch threads per explorer process and for the learner; None: automatic. The cores are
+    shared out so that no thread waits for a core: each explorer gets cpus // (explorers, plus
+    the learner when it trains), and a training learner the cores the explorers leave. More
+    threads than cores costs more than it gives: OpenMP threads spin waiting for one another
+    (measured: 2 explorers x 2 threads on 2 cores fly 10% slower than 2 x 1)."""
+    busy = workers + (0 if frozen else 1)
+    explorer = explorer or max(1, cpus // max(busy, 1))
+    learner = learner or (1 if frozen else max(1, cpus - workers * explorer))
+    return {"explorer": explorer, "learner": learner}

@@ -1,0 +1,63 @@
+"""The tasks a launch runs (task=train by default, task=replay, task=evaluate) and the exit
+status each ends with. Configuration is read once, into the rooms' typed config objects; an
+invalid value stops the run with a message naming the key and a non-zero exit status, before
+any scene is loaded."""
+
+from __future__ import annotations
+
+import sys
+
+from omegaconf import DictConfig
+
+from macarons_config.errors import ConfigError
+from macarons_launch.evaluate import evaluate_task
+
+EXIT_BAD_CONFIG = 2
+EXIT_BAD_INPUT = 3
+
+# The objective of the last training job (mean ground-truth AUC of its last trajectories),
+# returned by launch.main() so that a Hydra sweeper (e.g. Optuna) can optimise it.
+LAST_OBJECTIVE: dict = {}
+
+
+def _stop_status(summary: dict) -> int:
+    from macarons_launch.signals import EXIT_TERMINATED
+
+    return EXIT_TERMINATED if summary.get("reason") == "terminated" else 0
+
+
+def train_task(cfg: DictConfig, overrides=None) -> int:
+    from macarons_launch.training import train_task as run
+
+    summary = run(cfg, overrides)
+    LAST_OBJECTIVE["value"] = summary.get("objective")
+    return _stop_status(summary)
+
+
+def replay_task(cfg: DictConfig, overrides=None) -> int:
+    from macarons_launch.training import replay_task as run
+
+    return _stop_status(run(cfg, overrides))
+
+
+TASKS = {"evaluate": evaluate_task, "train": train_task, "replay": replay_task}
+
+
+def dispatch(cfg: DictConfig, overrides: list[str] | None = None) -> int:
+    """Run the configured task; returns the process exit status. overrides: the command line's
+    (read from Hydra when it launched this job); a resume compares them with the run's."""
+    from macarons_launch.config import command_overrides
+    from macarons_launch.run_folder import task_of
+    from scenes.mesh import MeshError
+
+    try:
+        task_name = task_of(cfg)
+        if task_name not in TASKS:
+            raise ConfigError("task_name", f"task {task_name!r} is not available (available: {sorted(TASKS)})")
+        return TASKS[task_name](cfg, overrides if overrides is not None else command_overrides()) or 0
+    except ConfigError as error:
+        print(f"invalid configuration: {error}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    except MeshError as error:
+        print(f"invalid scene input: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT

@@ -1,0 +1,147 @@
+"""task=train and task=replay: the driver of the distributed system (wiring only).
+
+Reads the configuration into the rooms' typed configs (plan.plan_of: every error before Ray
+starts), claims the run folder (run_folder.Claim), creates or opens the memory, starts Ray
+(ray_local), hands the actors to the supervisor (supervisor.Supervisor: one learner actor and
+`workers` explorer actors, restarted when they die, stopped at the budget or on Ctrl-C with a
+final checkpoint), writes the summary (recorder) and prints it (display), and shuts Ray down
+(also between the jobs of a -m sweep). The rooms stay plain classes: learner/service.py,
+workers/service.py.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from macarons_config.errors import ConfigError
+from macarons_launch.display import summary_lines, track_line
+from macarons_launch.memory import open_memory
+from macarons_launch.plan import SystemPlan, plan_of
+from macarons_launch.recorder import finished_trajectories, remaining_trajectories, trajectory_rows, write_summary
+from macarons_launch.run_folder import OVERRIDES, Claim, resolved_config
+
+
+def train_task(cfg, overrides: list[str] | None = None) -> dict:
+    """Run training; returns the summary (also written to <run_dir>/summary.json). overrides:
+    the command line's (run_folder.resolved_config)."""
+    plain, run_dir, resumed = resolved_config(cfg, overrides)
+    plan = plan_of(plain, run_dir, resumed, "train")
+    return _run(plan, plain, "train", overrides)
+
+
+def replay_task(cfg, overrides: list[str] | None = None) -> dict:
+    """Replay an existing memory with the learner alone; returns the summary."""
+    plain, run_dir, resumed = resolved_config(cfg, overrides)
+    if not (plain.get("memory") or {}).get("url") and not resumed:
+        raise ConfigError("memory.url", "task=replay needs an existing memory: memory.url=<path to memory.zarr>")
+    plan = plan_of(plain, run_dir, resumed, "replay")
+    return _run(plan, plain, "replay", overrides)
+
+
+def _checks(plan: SystemPlan, task: str) -> tuple[dict | None, Path, bool]:
+    """Everything that can refuse the run, read-only, under the run folder's lock: (learner
+    checkpoint state or None, its path, whether the trajectories budget is already spent)."""
+    from memory_store.errors import MemoryStoreError
+
+    try:
+        open_memory(plan, task, write=False)
+    except MemoryStoreError as error:
+        raise ConfigError("memory.url", str(error)) from error
+    checkpoint = plan.run_dir / "checkpoints" / "latest.pt"
+    state = None
+    if checkpoint.exists():
+        from learner.checkpoint import CheckpointError, load_checkpoint
+
+        try:
+            state = load_checkpoint(checkpoint)
+        except CheckpointError as error:
+            raise ConfigError("resume", f"the run's learner checkpoint cannot be continued: {error}") from error
+        # Checkpoints written before tracks existed were all RGB-only.
+        if state.get("track", "rgb") != plan.track:
+            raise ConfigError("track", f"the learner checkpoint {checkpoint} was trained in track "
+                                       f"{state.get('track', 'rgb')!r}, this run's track is {plan.track!r}: "
+                                       f"a run keeps its track (use another run_dir)")
+    spent = False
+    if task == "train" and plan.budget.trajectories is not None:
+        finished = finished_trajectories(plan.run_dir)
+        spent = not any(remaining_trajectories(plan.budget.trajectories, plan.workers, finished).values())
+    if task == "train" and not spent:
+        from macarons_launch.scene_checks import check_scenes
+
+        check_scenes(plan.explorer.scenes)
+    return state, checkpoint, spent
+
+
+def _run(plan: SystemPlan, plain: dict, task: str, overrides: list[str] | None = None) -> dict:
+    """Claim the run folder, check, and only then write into it and run."""
+    claim = Claim(plan.run_dir, plan.memory_url if task == "train" else None, "resume" if plan.resumed else "run_dir")
+    try:
+        checked = _checks(plan, task)
+    except BaseException:
+        claim.refuse()
+        raise
+    try:
+        for line in claim.accept():
+            print(line, flush=True)
+        return _accepted(plan, plain, task, overrides, *checked)
+    finally:
+        claim.release()
+
+
+def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, state, checkpoint: Path, spent: bool) -> dict:
+    from memory_store.errors import MemoryStoreError
+
+    (plan.run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
+    if overrides is not None and not plan.resumed and not (plan.run_dir / OVERRIDES).exists():
+        # The command that made the run: a resume's overrides are read as changes to it (a
+        # resume's own do not make the run's config, so a run without the file stays without).
+        (plan.run_dir / OVERRIDES).write_text(OmegaConf.to_yaml(OmegaConf.create(list(overrides))))
+    try:
+        store = open_memory(plan, task)
+    except MemoryStoreError as error:
+        raise ConfigError("memory.url", str(error)) from error
+    inserted_before = _inserted(store)
+    print(track_line(plan, plain), flush=True)
+    if spent:
+        # The run's budget was spent in earlier sessions: no Ray, no new trajectory.
+        finished = finished_trajectories(plan.run_dir)
+        summary = {"reason": "budget already reached", "seconds": 0.0, "task": task,
+                   "finished_trajectories": {str(k): v for k, v in sorted(finished.items())},
+                   "learner": _checkpoint_status(state, checkpoint), "explorers": {},
+                   "restarts": {"learner": 0, "explorers": {}},
+                   "trajectories": trajectory_rows(plan.run_dir)}
+    else:
+        summary = _supervised(plan, task)
+    summary = write_summary(summary, plan, inserted_before, _inserted(store))
+    print(summary_lines(summary, plan))
+    return summary
+
+
+def _supervised(plan: SystemPlan, task: str) -> dict:
+    """The run's actors under the supervisor, on the run's Ray; returns the supervisor's summary."""
+    import signal
+
+    from macarons_launch.ray_local import ray_for_run
+    from macarons_launch.supervisor import Supervisor
+
+    # Ctrl-C must reach the supervisor (a background shell start ignores SIGINT otherwise);
+    # it then stops the run cleanly with a final checkpoint.
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    with ray_for_run(plan.run_dir, plan.ray_address, plan.ray_cpus, plan.ray_log_to_console) as processes:
+        return Supervisor(plan, task, processes).run()
+
+
+def _checkpoint_status(state: dict | None, path: Path) -> dict | None:
+    """The learner's counters as its checkpoint holds them (what a stopped learner would say)."""
+    if state is None:
+        return None
+    return {"updates": dict(state["updates"]), "version": int(state["version"]),
+            "last_loss": dict(state.get("last_loss") or {}), "checkpoint": str(path)}
+
+
+def _inserted(store) -> int:
+    return int(sum(s.inserted_steps for s in store.stats(with_bytes=False).values()))
