@@ -53,7 +53,6 @@ def checked_initial_weights(given: str, models, preset: str | None) -> Path:
 
 def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     """Every room's config from the plain dict; raises ConfigError naming the key."""
-    from evaluation.config import EvaluationConfig
     from learner.config import BudgetConfig, LearnerConfig
     from learner.replay import replay_settings
     from learner.service import LearnerSpec
@@ -63,14 +62,7 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     from workers.config import ExplorerConfig
     from workers.service import ExplorerSpec
 
-    workers = plain.get("workers")
-    if workers is None:
-        workers = 1                      # training's default: one explorer
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < (1 if task == "train" else 0):
-        raise ConfigError("workers", f"must be an integer >= 1 (explorers to run), got {workers!r}")
-    seed = plain.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise ConfigError("seed", f"must be an integer, got {seed!r}")
+    workers, seed = _workers_and_seed(plain, task)
     learner_config = LearnerConfig.from_cfg(plain)
     models = ModelsConfig.from_cfg(plain)
     explorer = ExplorerConfig.from_cfg(plain)
@@ -85,27 +77,12 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                           f"mirroring needs an even models.history.azimuth_bins, got {models.history.azimuth_bins}")
     budget = BudgetConfig.from_dict(plain.get("budget"))
     train = dict(plain.get("train") or {})
-    ray_section = dict(plain.get("ray") or {})
-    log_to_console = ray_section.get("log_to_console", False)
-    if not isinstance(log_to_console, bool):
-        raise ConfigError("ray.log_to_console", f"must be true or false, got {log_to_console!r}")
+    ray_section = _ray_section(plain)
     cpus = ray_section.get("num_cpus")
-    if cpus is not None and (isinstance(cpus, bool) or not isinstance(cpus, int) or cpus < 1):
-        raise ConfigError("ray.num_cpus", f"must be an integer >= 1 or null, got {cpus!r}")
-    for who in ("explorer", "learner"):
-        value = ray_section.get(f"{who}_threads")
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise ConfigError(f"ray.{who}_threads", f"must be an integer >= 1 or null (automatic), got {value!r}")
     threads = thread_counts(cpus or os.cpu_count() or 1, workers if task == "train" else 0,
                             learner_config.replay.frozen, ray_section.get("explorer_threads"),
                             ray_section.get("learner_threads"))
-    # Ground truth the explorers log, never train on: the coverage curve (train.log_coverage)
-    # and the learning diagnostics (evaluation.diagnostics_every), both by the evaluation's protocol.
-    evaluation = None
-    if task == "train" and (plain.get("evaluation") is not None or train.get("log_coverage", False)):
-        evaluation = EvaluationConfig.from_dict(plain.get("evaluation"), policy="random", seed=seed)
-    coverage = evaluation.coverage if evaluation is not None and train.get("log_coverage", False) else None
-    diagnostics = evaluation.diagnostics if evaluation is not None else None
+    coverage, diagnostics = _ground_truth(plain, train, task, seed)
     url = memory.url or str(run_dir / "memory.zarr")
     fault = plain.get("fault")
     if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
@@ -123,9 +100,52 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                                  profile_dir=ray_section.get("profile_dir"), diagnostics=diagnostics)
     return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
-                      ray_log_to_console=log_to_console,
+                      ray_log_to_console=ray_section.get("log_to_console", False),
                       poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
                       resumed=resumed, track=explorer.track)
+
+
+def _workers_and_seed(plain: dict, task: str) -> tuple[int, int]:
+    workers = plain.get("workers")
+    if workers is None:
+        workers = 1                      # training's default: one explorer
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < (1 if task == "train" else 0):
+        raise ConfigError("workers", f"must be an integer >= 1 (explorers to run), got {workers!r}")
+    seed = plain.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ConfigError("seed", f"must be an integer, got {seed!r}")
+    return workers, seed
+
+
+def _ray_section(plain: dict) -> dict:
+    """The `ray` section, checked: log_to_console true or false; num_cpus and the thread counts
+    integers >= 1 or null."""
+    ray_section = dict(plain.get("ray") or {})
+    log_to_console = ray_section.get("log_to_console", False)
+    if not isinstance(log_to_console, bool):
+        raise ConfigError("ray.log_to_console", f"must be true or false, got {log_to_console!r}")
+    cpus = ray_section.get("num_cpus")
+    if cpus is not None and (isinstance(cpus, bool) or not isinstance(cpus, int) or cpus < 1):
+        raise ConfigError("ray.num_cpus", f"must be an integer >= 1 or null, got {cpus!r}")
+    for who in ("explorer", "learner"):
+        value = ray_section.get(f"{who}_threads")
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ConfigError(f"ray.{who}_threads", f"must be an integer >= 1 or null (automatic), got {value!r}")
+    return ray_section
+
+
+def _ground_truth(plain: dict, train: dict, task: str, seed: int):
+    """Ground truth the explorers log, never train on: (the coverage curve's settings when
+    train.log_coverage, the learning diagnostics' settings when evaluation.diagnostics_every
+    asks for them), both by the evaluation's protocol; None for what is not logged."""
+    from evaluation.config import EvaluationConfig
+
+    evaluation = None
+    if task == "train" and (plain.get("evaluation") is not None or train.get("log_coverage", False)):
+        evaluation = EvaluationConfig.from_dict(plain.get("evaluation"), policy="random", seed=seed)
+    coverage = evaluation.coverage if evaluation is not None and train.get("log_coverage", False) else None
+    diagnostics = evaluation.diagnostics if evaluation is not None else None
+    return coverage, diagnostics
 
 
 def thread_counts(cpus: int, workers: int, frozen: bool, explorer: int | None = None,
