@@ -11,9 +11,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from conf_errors import ConfigError
-from launch import EXIT_BAD_CONFIG, dispatch
-from launch_run_folder import OVERRIDES, task_of
+from macarons_config.errors import ConfigError
+from macarons_launch.tasks import EXIT_BAD_CONFIG, dispatch
+from macarons_launch.run_folder import OVERRIDES, task_of
 from learner.checkpoint import FORMAT
 
 from system_config import ROOT, compose_config, make_run, run_command, snapshot
