@@ -49,8 +49,8 @@ def _plain(node):
 def checked_initial_weights(given: str, models, preset: str | None) -> Path:
     """The absolute path of learner.initial_weights (as given, else relative to the repository),
     refused before Ray starts when it is missing or does not fit the configured models."""
-    from workers.networks import Networks
-    from workers.weights_file import WeightsFileError
+    from models.networks import Networks
+    from models.weights_file import WeightsFileError
 
     path = Path(given).expanduser()
     if not path.is_absolute() and not path.exists():

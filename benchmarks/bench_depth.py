@@ -91,7 +91,7 @@ def main() -> None:
     from scenes.config import ScenesConfig
     from scenes.scene import load_scenes
     from workers.depth_source import NetworkDepth
-    from workers.networks import Networks
+    from models.networks import Networks
 
     preset = OmegaConf.to_container(OmegaConf.load(ROOT / f"conf/preset/{args.preset}.yaml"), resolve=True)
     scene_section = OmegaConf.to_container(OmegaConf.load(ROOT / f"conf/scene/{args.scenes}.yaml"), resolve=True)

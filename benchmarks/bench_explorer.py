@@ -44,7 +44,7 @@ def main() -> None:
     from scenes.scene import load_scenes
     from workers.config import ExplorerConfig
     from workers.explorer import Explorer
-    from workers.networks import Networks
+    from models.networks import Networks
 
     preset = OmegaConf.to_container(OmegaConf.load(ROOT / f"conf/preset/{args.preset}.yaml"), resolve=True)
     margin = OmegaConf.to_container(OmegaConf.load(ROOT / "conf/margin/arctan.yaml"))

@@ -161,7 +161,7 @@ class _FrozenLink:
     """A learner that never trains (version 0, the seed's fresh weights): the explorer outside Ray."""
 
     def __init__(self, models, seed: int):
-        from workers.networks import Networks
+        from models.networks import Networks
 
         self._weights = Networks.fresh(models, seed).state_dicts()
 

@@ -71,7 +71,7 @@ def main() -> None:
     from scenes.config import ScenesConfig
     from scenes.scene import load_scenes
     from workers.depth_source import NetworkDepth
-    from workers.networks import Networks
+    from models.networks import Networks
 
     config = OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=True)
     models = ModelsConfig.from_dict(config["models"])

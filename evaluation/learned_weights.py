@@ -66,7 +66,7 @@ def choose_weights(given: str | None, shipped: str | None, models, preset: str |
 
     Raises ConfigError (key evaluation.weights) for a missing file, an unreadable one, or one
     that does not fit the configured preset (the mismatching keys and shapes named)."""
-    from workers.networks import Networks
+    from models.networks import Networks
 
     path, origin = weights_path(given, shipped)
     if not path.is_file():
@@ -84,7 +84,7 @@ def choose_weights(given: str | None, shipped: str | None, models, preset: str |
 def learned_policies(config) -> dict:
     """Per learned policy of config (an EvaluationConfig): its weights, where they come from,
     which depth it perceives with, and what trained the file; for results.json."""
-    from workers.weights_file import describe
+    from models.weights_file import describe
 
     out = {}
     choice = config.weights_used

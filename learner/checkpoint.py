@@ -43,7 +43,7 @@ def plain(value):
 
 def save_checkpoint(state: dict, path: str | Path) -> Path:
     """Write `state` (a mapping of tensors / plain values) atomically to path."""
-    from workers.weights_file import load_error_reason
+    from models.weights_file import load_error_reason
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -65,7 +65,7 @@ def save_checkpoint(state: dict, path: str | Path) -> Path:
 def load_checkpoint(path: str | Path) -> dict:
     """The checkpoint's state, read with weights_only=True; CheckpointError (naming the file and
     the reason, in one line) for a missing, damaged, foreign or code-carrying file."""
-    from workers.weights_file import load_error_reason
+    from models.weights_file import load_error_reason
 
     path = Path(path)
     if not path.is_file():

@@ -136,7 +136,7 @@ class LearnerConfig:
       the explorers perceive the renderer's depth, so the depth network has nothing to learn
       for them: replay.depth is forced to 0 (it keeps its initial weights), and the run's
       updates go to occupancy and coverage only.
-    initial_weights: a weights file (workers/weights_file.py) or learner checkpoint the three
+    initial_weights: a weights file (models/weights_file.py) or learner checkpoint the three
       networks start from instead of a fresh initialisation; None: fresh networks and the cube
       initialisation. A run that resumes from its own checkpoint ignores it. This is how the
       shipped depth network rides along a perfect-depth run, and how a run fine-tunes weights.

@@ -2,7 +2,7 @@
 
     python -m learner.export_weights <run>/checkpoints/latest.pt weights/macarons-cpu.pt
 
-Keeps only the three networks' state dicts, parameters in fp16 (workers/weights_file.py), and
+Keeps only the three networks' state dicts, parameters in fp16 (models/weights_file.py), and
 a metadata dict: the preset name and models config of the run (its config.yaml, beside the
 checkpoints/ folder, or --run-config), the training track, and what trained it (checkpoint,
 update counts, weights version, seed, the run's replay / scene / budget settings). Refuses a
@@ -21,8 +21,8 @@ from pathlib import Path
 
 from conf_errors import ConfigError
 from learner.checkpoint import CheckpointError, load_checkpoint
-from workers.weights_file import (MAX_BYTES, NAMES, WeightsFileError, fit_problems, half_parameters,
-                                  write_weights)
+from models.weights_file import (MAX_BYTES, NAMES, WeightsFileError, fit_problems, half_parameters,
+                                 write_weights)
 
 # The run settings recorded as "what trained it" (the rest of config.yaml is the models config,
 # recorded whole, or does not shape the weights).
@@ -48,8 +48,8 @@ def export(checkpoint: str | Path, output: str | Path, config_path: str | Path |
            max_bytes: int = MAX_BYTES) -> dict:
     """Write the weights file; returns {"path", "bytes", "parameters", "metadata"}."""
     from models.config import ModelsConfig
+    from models.networks import Networks
     from workers.config import parse_track
-    from workers.networks import Networks
 
     checkpoint = Path(checkpoint)
     try:

@@ -20,10 +20,10 @@ from learner.rate_limiter import SamplesPerInsert
 from learner.replay import LOSSES, ReplaySettings, newest_occupancy_targets, with_arrays
 from learner.schedule import make_optimiser
 from memory_store.batch import BatchIds
-from models.camera_history import encode_history
 from models.candidate_gains import candidate_gains
 from models.coverage_net import coverage_loss
-from workers.networks import Networks
+from models.networks import Networks
+from models.view_inputs import view_inputs
 
 
 @dataclass(frozen=True)
@@ -92,12 +92,8 @@ class Learner:
             scene = cube_scene(init, K, settings.height, settings.width, settings.sensor_range, self.rng)
             history = cube_histories(scene, history_cfg.elevation_bins, history_cfg.azimuth_bins)
             cam_T_world = np.linalg.inv(scene.world_T_cam[0])
-            rotation = torch.from_numpy(cam_T_world[:3, :3].astype(np.float32))
-            translation = torch.from_numpy(cam_T_world[:3, 3].astype(np.float32))
-            features = encode_history(history, rotation, history_cfg.sh_degrees, history_cfg.elevation_bins,
-                                      history_cfg.azimuth_bins)
-            proxies = torch.from_numpy(scene.proxies.astype(np.float32)) @ rotation.T + translation
-            surface = torch.from_numpy(scene.surface.astype(np.float32)) @ rotation.T + translation
+            inputs = view_inputs(cam_T_world, scene.proxies, history, history_cfg, surface=scene.surface)
+            proxies, surface, features = inputs.query, inputs.surface, inputs.features
             target = torch.from_numpy(scene.occupied.astype(np.float32))
             predicted = self.networks.occupancy(proxies[None], surface[None], torch.tensor([len(surface)]),
                                                 features[None])[0]

@@ -1,7 +1,8 @@
 """Memory replay: the loss of each network on a batch sampled from the memory.
 
 Each function rebuilds the network's inputs exactly as the explorer had them at the
-step (recipe in workers/step_record.py), optionally augmented (learner.augmentation),
+step (recipe in macarons_contracts/step_record.py; occupancy and coverage inputs by
+models.view_inputs, the explorer's own builder), optionally augmented (learner.augmentation),
 and returns a differentiable scalar. Pure functions of (networks, batch, settings).
 """
 
@@ -17,14 +18,14 @@ from learner.augmentation import (colour_jitter, flip_images, jitter_factors, mi
                                   mirror_points, mirror_world_T_cam, turn_about_up)
 from learner.config import AugmentationConfig
 from memory_store.batch import Batch, SamplingKind
-from models.camera_history import encode_history
+from models.camera_history import unpack_history
 from models.candidate_gains import candidate_gains
 from models.cost_volume import plane_depths
 from models.coverage_net import coverage_loss
 from models.depth_hints import plane_sweep_hint
 from models.depth_loss import depth_loss
+from models.view_inputs import ViewInputs, view_inputs
 from scenes.camera import invert_rigid
-from workers.proxies import unpack_history
 
 
 @dataclass(frozen=True)
@@ -112,9 +113,10 @@ def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: to
 
 
 def _view_inputs(proxy_xyz, history_packed, view_world_T_cam, settings: ReplaySettings,
-                 augment: SceneAugmentation, up=None):
-    """Proxies in the view space of the step's camera and their history features there;
-    cam_T_world maps the (augmented) scene into that view space."""
+                 augment: SceneAugmentation, up=None, surface=None) -> tuple[ViewInputs, np.ndarray]:
+    """(the view-space inputs of models.view_inputs, cam_T_world (4, 4)) of stored proxies, their
+    packed histories and S'_t (surface, or None) seen from the step's camera; the augmentation
+    transforms the world-space inputs and cam_T_world maps the (augmented) scene into view space."""
     history_cfg = settings.models.history
     history = unpack_history(history_packed, history_cfg.num_bins)
     points = np.asarray(proxy_xyz, dtype=np.float64)
@@ -123,18 +125,14 @@ def _view_inputs(proxy_xyz, history_packed, view_world_T_cam, settings: ReplaySe
         points, view = mirror_points(points), mirror_world_T_cam(view)
         history = history[:, torch.from_numpy(mirror_history_bins(history_cfg.elevation_bins,
                                                                   history_cfg.azimuth_bins))]
+        surface = None if surface is None else mirror_points(surface)
     cam_T_world = invert_rigid(view)
     if augment.angle:
         if up is None:
             raise ValueError("turning replayed inputs needs the scene's up vector (slot array 'up')")
         up = mirror_points(np.asarray(up, dtype=np.float64)) if augment.mirror else np.asarray(up, dtype=np.float64)
         cam_T_world = cam_T_world @ turn_about_up(up, augment.angle, view[:3, 3])
-    rotation = torch.from_numpy(cam_T_world[:3, :3].astype(np.float32))
-    translation = torch.from_numpy(cam_T_world[:3, 3].astype(np.float32))
-    query = torch.from_numpy(points.astype(np.float32)) @ rotation.T + translation
-    features = encode_history(history, rotation, history_cfg.sh_degrees, history_cfg.elevation_bins,
-                              history_cfg.azimuth_bins)
-    return query, features, cam_T_world, rotation, translation
+    return view_inputs(cam_T_world, points, history, history_cfg, surface=surface), cam_T_world
 
 
 def occupancy_item_inputs(batch: Batch, i: int, settings: ReplaySettings,
@@ -147,15 +145,12 @@ def occupancy_item_inputs(batch: Batch, i: int, settings: ReplaySettings,
     if count == 0 or len(filtered) == 0:
         return None
     query_index = np.asarray(batch.arrays["query_index"][i][:count], dtype=np.int64)
-    query, features, _, rotation, translation = _view_inputs(
+    inputs, _ = _view_inputs(
         batch.arrays["proxy_xyz"][i][query_index], batch.arrays["query_history"][i][:count],
-        batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
-    surface = np.asarray(batch.ragged["surface_xyz"].item(i)[filtered], dtype=np.float32)
-    if augment.mirror:
-        surface = mirror_points(surface)
-    surface = torch.from_numpy(surface) @ rotation.T + translation
+        batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i],
+        surface=np.asarray(batch.ragged["surface_xyz"].item(i)[filtered], dtype=np.float32))
     target = torch.from_numpy(np.asarray(batch.arrays["query_occupancy"][i][:count], dtype=np.float32))
-    return query, surface, features, target
+    return inputs.query, inputs.surface, inputs.features, target
 
 
 def occupancy_replay_loss(net, batch: Batch, settings: ReplaySettings,
@@ -181,7 +176,7 @@ def coverage_item_gains(net, batch: Batch, i: int, settings: ReplaySettings, gen
     K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32))
     # The proxies the frustum sampler can draw (the explorer stored exactly those).
     index = np.asarray(batch.ragged["coverage_index"].item(i), dtype=np.int64)
-    proxies, features, cam_T_world, _, _ = _view_inputs(
+    inputs, cam_T_world = _view_inputs(
         batch.arrays["proxy_xyz"][i][index], batch.ragged["coverage_history"].item(i),
         batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
     cameras = np.asarray(batch.arrays["coverage_world_T_cam"][i], dtype=np.float64)
@@ -189,7 +184,7 @@ def coverage_item_gains(net, batch: Batch, i: int, settings: ReplaySettings, gen
         cameras = mirror_world_T_cam(cameras)
     view_T_cameras = torch.from_numpy((cam_T_world @ cameras).astype(np.float32))
     occupancy = torch.from_numpy(np.asarray(batch.ragged["coverage_occupancy"].item(i), dtype=np.float32))
-    return candidate_gains(net, proxies, occupancy, features, view_T_cameras, K, settings.height,
+    return candidate_gains(net, inputs.query, occupancy, inputs.features, view_T_cameras, K, settings.height,
                            settings.width, generator, max_depth=settings.sensor_range).gains
 
 

@@ -12,12 +12,16 @@ The feature is the projection of the indicator function on the sphere onto
 real spherical harmonics, by quadrature over the bins (bin centre value
 times the bin's solid angle), after rotating the bin centres into the
 current camera's view space.
+
+Histories travel (explorer -> memory -> replay) packed, 8 bins a byte: pack_history /
+unpack_history.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 from .harmonics import spherical_harmonics
@@ -86,6 +90,17 @@ def update_history(history: torch.Tensor, points: torch.Tensor, camera_centres: 
     flat = point_index * (elevation_bins * azimuth_bins) + bins
     hits.view(-1).index_add_(0, flat[saw], torch.ones(int(saw.sum()), device=points.device))
     return history | (hits > 0)
+
+
+def pack_history(history: torch.Tensor) -> np.ndarray:
+    """(P, B) bool -> (P, ceil(B / 8)) uint8, bit order big-endian (np.packbits)."""
+    return np.packbits(history.cpu().numpy(), axis=1)
+
+
+def unpack_history(packed: np.ndarray, bins: int) -> torch.Tensor:
+    """Inverse of pack_history: (P, ceil(B / 8)) uint8 -> (P, B) bool."""
+    return torch.from_numpy(np.unpackbits(np.asarray(packed, dtype=np.uint8), axis=1,
+                                          count=bins).astype(bool))
 
 
 def encode_history(history: torch.Tensor, view_R_frame: torch.Tensor, sh_degrees: int = 8,

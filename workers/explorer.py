@@ -31,11 +31,11 @@ from scipy.spatial import cKDTree
 
 from memory_store.records import TrajectoryMeta
 from models.config import ModelsConfig
+from models.networks import Networks
 from scenes.camera import up_vector
 from workers.config import ExplorerConfig
 from workers.depth_source import DepthSource, GroundTruthDepth, NetworkDepth
 from workers.margins import carving_margin
-from workers.networks import Networks
 from workers.reconstruction import Reconstruction, choose_best, unvisited_first
 from workers.step_record import StepRecord, StoredSurfaceOrder, Trajectory0, coverage_candidates
 

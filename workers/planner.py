@@ -26,10 +26,10 @@ import numpy as np
 
 from evaluation.policy import Observation, Policy
 from models.config import ModelsConfig
+from models.networks import Networks
 from scenes.types import Box
 from workers.config import ExplorerConfig
 from workers.depth_source import GroundTruthDepth, NetworkDepth
-from workers.networks import Networks
 from workers.reconstruction import Reconstruction, choose_best, normalised_pose, unvisited_first
 
 # name -> (perfect depth, trained weights)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from models.camera_history import empty_history, update_history
+from models.camera_history import empty_history, pack_history, update_history
 from workers.carving import carved_occupancy, carving_update, view_points, visible_for_history
 
 
@@ -22,17 +22,6 @@ def sample_proxies(box_minimum: np.ndarray, box_maximum: np.ndarray, count: int,
     box_minimum = np.asarray(box_minimum, dtype=np.float64)
     box_maximum = np.asarray(box_maximum, dtype=np.float64)
     return box_minimum + rng.random((int(count), 3)) * (box_maximum - box_minimum)
-
-
-def pack_history(history: torch.Tensor) -> np.ndarray:
-    """(P, B) bool -> (P, ceil(B / 8)) uint8, bit order big-endian (np.packbits)."""
-    return np.packbits(history.cpu().numpy(), axis=1)
-
-
-def unpack_history(packed: np.ndarray, bins: int) -> torch.Tensor:
-    """Inverse of pack_history: (P, ceil(B / 8)) uint8 -> (P, B) bool."""
-    return torch.from_numpy(np.unpackbits(np.asarray(packed, dtype=np.uint8), axis=1,
-                                          count=bins).astype(bool))
 
 
 class ProxyState:

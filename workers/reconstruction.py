@@ -18,15 +18,15 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from models.camera_history import encode_history
 from models.candidate_gains import candidate_gains
 from models.config import ModelsConfig
 from models.depth_points import edge_filter_mask, sample_surface_points
+from models.networks import Networks
+from models.view_inputs import view_inputs
 from scenes.camera import invert_rigid
 from scenes.types import Box, Frame
 from workers.config import ExplorerConfig
 from workers.depth_source import DepthSource, rgb_tensor
-from workers.networks import Networks
 from workers.proxies import ProxyState, sample_proxies
 from workers.surface_cloud import SurfaceCloud
 
@@ -177,17 +177,14 @@ class Reconstruction:
     @torch.no_grad()
     def occupancy(self, world_T_cam: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(occupancy (P,), history features (P, n_sh)) of the proxies, predicted in the
-        view space of the camera world_T_cam (normalised)."""
-        cam_T_world = torch.from_numpy(invert_rigid(world_T_cam).astype(np.float32))
-        rotation, translation = cam_T_world[:3, :3], cam_T_world[:3, 3]
-        query = self.proxies.points_torch @ rotation.T + translation
-        surface = torch.from_numpy(self.surface.filtered()) @ rotation.T + translation
-        history = self.models.history
-        features = encode_history(self.proxies.history, rotation, history.sh_degrees,
-                                  history.elevation_bins, history.azimuth_bins)
-        occupancy = self.networks.occupancy(query[None], surface[None],
-                                            torch.tensor([surface.shape[0]]), features[None])[0]
-        return occupancy, features
+        view space of the camera world_T_cam (normalised); inputs by models.view_inputs, as
+        replay rebuilds them."""
+        inputs = view_inputs(invert_rigid(world_T_cam), self.proxies.points_torch, self.proxies.history,
+                             self.models.history, surface=self.surface.filtered())
+        surface = inputs.surface
+        occupancy = self.networks.occupancy(inputs.query[None], surface[None],
+                                            torch.tensor([surface.shape[0]]), inputs.features[None])[0]
+        return occupancy, inputs.features
 
     @torch.no_grad()
     def gains(self, world_T_cam: np.ndarray, candidate_world_T_cam: np.ndarray,
@@ -196,9 +193,7 @@ class Reconstruction:
         all in one batched call, in the view space of world_T_cam."""
         cam_T_world = invert_rigid(world_T_cam)
         view_T_candidates = torch.from_numpy((cam_T_world @ candidate_world_T_cam).astype(np.float32))
-        rotation = torch.from_numpy(cam_T_world[:3, :3].astype(np.float32))
-        translation = torch.from_numpy(cam_T_world[:3, 3].astype(np.float32))
-        query = self.proxies.points_torch @ rotation.T + translation
+        query = view_inputs(cam_T_world, self.proxies.points_torch).query
         result = candidate_gains(self.networks.coverage, query, occupancy, features, view_T_candidates,
                                  self.K_torch, self.height, self.width, self.generator,
                                  max_depth=self.config.sensor_range)

@@ -63,7 +63,7 @@ class ExplorerService:
     def __init__(self, spec: ExplorerSpec, explorer_id: int, link):
         from memory_store import MemoryStore, MemoryWriter
         from workers.explorer import Explorer
-        from workers.networks import Networks
+        from models.networks import Networks
 
         torch.set_num_threads(spec.threads)
         self.spec, self.explorer_id, self.link = spec, int(explorer_id), link

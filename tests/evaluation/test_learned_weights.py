@@ -18,7 +18,7 @@ from evaluation.learned_weights import REPOSITORY, announcements, learning_gains
 from evaluation.reports import write_reports
 from evaluation.runner import Trajectory
 from models.config import ModelsConfig
-from workers.networks import Networks
+from models.networks import Networks
 from workers.planner import make_planner
 
 from weights_for_tests import ROOT, preset, write_weights_file

@@ -8,7 +8,7 @@ import torch
 from omegaconf import OmegaConf
 
 from models.config import ModelsConfig
-from workers.networks import Networks
+from models.networks import Networks
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "weights" / "macarons-cpu.pt"
@@ -50,7 +50,7 @@ def _tensors(value):
 def test_another_preset_refuses_them_in_one_line_naming_the_file_and_what_differs():
     import pytest
 
-    from workers.weights_file import WeightsFileError
+    from models.weights_file import WeightsFileError
 
     tiny = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "preset" / "tiny.yaml"), resolve=True)
     with pytest.raises(WeightsFileError) as error:

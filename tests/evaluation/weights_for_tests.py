@@ -9,8 +9,8 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from models.config import ModelsConfig
-from workers.networks import Networks
-from workers.weights_file import NAMES, half_parameters, write_weights
+from models.networks import Networks
+from models.weights_file import NAMES, half_parameters, write_weights
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -30,7 +30,7 @@ def tiny_memory(tmp_path_factory):
     from scenes.scene import build_scene, scene_mesh_for
     from workers.config import ExplorerConfig
     from workers.explorer import Explorer
-    from workers.networks import Networks
+    from models.networks import Networks
     from workers.reconstruction import Reconstruction
     from workers.step_record import explorer_schema, macarons_store_settings
 

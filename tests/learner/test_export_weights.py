@@ -1,5 +1,5 @@
 """learner.export_weights: a learner checkpoint becomes the fp16 weights file that ships, which
-loads back with weights_only=True into the configured networks (workers/weights_file.py)."""
+loads back with weights_only=True into the configured networks (models/weights_file.py)."""
 
 import pickle
 
@@ -14,8 +14,8 @@ from learner.replay import replay_settings
 from models.config import ModelsConfig
 from scenes.config import ScenesConfig
 from workers.config import ExplorerConfig
-from workers.networks import Networks
-from workers.weights_file import FORMAT, WeightsFileError, half_parameters, read_weights
+from models.networks import Networks
+from models.weights_file import FORMAT, WeightsFileError, half_parameters, read_weights
 
 
 def make_run(folder, plain, seed=3):

@@ -15,8 +15,8 @@ from learner.replay import replay_settings
 from learner.service import LearnerService, LearnerSpec
 from memory_store.config import MemoryConfig
 from scenes.config import CameraConfig
-from workers.networks import Networks
-from workers.weights_file import half_parameters, write_weights
+from models.networks import Networks
+from models.weights_file import half_parameters, write_weights
 from pathlib import Path
 
 SHIPPED_CPU = Path(__file__).resolve().parents[2] / "weights" / "macarons-cpu.pt"

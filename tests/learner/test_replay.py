@@ -10,9 +10,8 @@ from learner.learner import Learner
 from learner.augmentation import turn_about_up
 from learner.replay import (SceneAugmentation, coverage_replay_loss, depth_replay_loss, occupancy_item_inputs,
                             replay_settings, sampling_kinds, with_arrays)
-from models.camera_history import encode_history
+from models.camera_history import encode_history, unpack_history
 from scenes.camera import invert_rigid
-from workers.proxies import unpack_history
 from memory_store import MemorySampler, MemoryStore
 from scenes.config import CameraConfig
 from workers.step_record import read_step

@@ -35,7 +35,7 @@ def flown(compose_tiny, tmp_path_factory):
     from scenes.scene import build_scene, scene_mesh_for
     from workers.config import ExplorerConfig
     from workers.explorer import Explorer
-    from workers.networks import Networks
+    from models.networks import Networks
     from workers.step_record import explorer_schema, macarons_store_settings
 
     plain = compose_tiny(f"explorer.steps={max(max(s) for s in STEPS.values())}")

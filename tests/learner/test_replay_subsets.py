@@ -11,7 +11,7 @@ from learner.replay import ReplaySettings, coverage_replay_loss, sampling_kinds
 from memory_store import Batch, MemorySampler, MemoryStore, MemoryWriter, RaggedArray
 from models.config import ModelsConfig
 from workers.explorer import Explorer
-from workers.networks import Networks
+from models.networks import Networks
 from workers.reconstruction import Reconstruction
 from workers.step_record import explorer_schema, macarons_store_settings
 

@@ -55,7 +55,7 @@ class LocalLink:
     """The learner as an explorer sees it, without Ray: always ready, version 0."""
 
     def __init__(self, models):
-        from workers.networks import Networks
+        from models.networks import Networks
 
         self.weights_dicts = Networks.fresh(models, 0).state_dicts()
 

@@ -71,7 +71,7 @@ def test_checkpoint_reloads_to_identical_weights(smoke_run):
     from models.config import ModelsConfig
     from scenes.config import CameraConfig
     from workers.config import ExplorerConfig
-    from workers.networks import Networks
+    from models.networks import Networks
     from omegaconf import OmegaConf
 
     run_dir, summary = smoke_run

@@ -13,7 +13,7 @@ from scenes.config import ScenesConfig
 from scenes.scene import load_scenes
 from workers.config import ExplorerConfig
 from workers.explorer import Explorer
-from workers.networks import Networks
+from models.networks import Networks
 
 ROOT = Path(__file__).resolve().parents[2]
 TOLERANCE = 0.01

@@ -12,7 +12,7 @@ from evaluation.learning_diagnostics import TrajectoryDiagnostics, diagnosed_ste
 from evaluation.runner import ground_truth_points, run_trajectory
 from evaluation.surface_points import sample_surface_points
 from workers.explorer import Explorer
-from workers.networks import Networks
+from models.networks import Networks
 from workers.planner import MacaronsPlanner
 
 from explorer_fixtures import castle, explorer_config, models_config

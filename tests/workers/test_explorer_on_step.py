@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from workers.explorer import Explorer
-from workers.networks import Networks
+from models.networks import Networks
 
 from explorer_fixtures import castle, explorer_config, models_config
 

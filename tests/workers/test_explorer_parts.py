@@ -6,9 +6,10 @@ import pytest
 
 from conf_errors import ConfigError
 from scenes.camera import intrinsics
+from models.camera_history import pack_history, unpack_history
+from models.networks import Networks
 from workers.config import ExplorerConfig
-from workers.networks import Networks
-from workers.proxies import ProxyState, pack_history, unpack_history
+from workers.proxies import ProxyState
 from workers.surface_cloud import SurfaceCloud, cell_grid_shape
 
 from explorer_fixtures import castle, explorer_config, models_config

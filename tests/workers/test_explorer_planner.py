@@ -11,7 +11,7 @@ from conf_errors import ConfigError
 from evaluation.config import EvaluationConfig
 from evaluation.runner import ground_truth_points, run_trajectory
 from workers.planner import MacaronsPlanner, PlannerSettings, make_planner
-from workers.networks import Networks
+from models.networks import Networks
 
 from explorer_fixtures import ROOT, castle, explorer_config, models_config, tiny_preset
 

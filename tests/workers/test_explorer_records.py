@@ -8,7 +8,7 @@ import pytest
 
 from memory_store import MemoryStore, MemoryWriter, read_frames
 from workers.explorer import Explorer
-from workers.networks import Networks
+from models.networks import Networks
 from workers.step_record import (StepRecord, explorer_schema, macarons_store_settings, read_step,
                                  surface_capacity_of)
 

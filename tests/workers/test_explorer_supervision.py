@@ -12,7 +12,7 @@ from workers.margins import carving_margin
 
 from explorer_fixtures import TOLERANCE, castle, explorer_config, ground_truth_run, models_config, world_pose
 from workers.explorer import Explorer
-from workers.networks import Networks
+from models.networks import Networks
 
 
 def seen_free(scene, points_world, pose_indices, sensor_range):

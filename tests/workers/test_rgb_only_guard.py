@@ -23,7 +23,7 @@ from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS, TrajectoryDiagnosti
 from evaluation.surface_points import sample_surface_points
 from scenes.types import Frame
 from workers.explorer import Explorer
-from workers.networks import Networks
+from models.networks import Networks
 
 from explorer_fixtures import castle, explorer_config, models_config
 

@@ -1,4 +1,5 @@
-"""The three networks an explorer or planner runs, fresh (seeded) or from a checkpoint."""
+"""The three networks an explorer, the learner or a planner runs, fresh (seeded) or from a
+weights file or checkpoint."""
 
 from __future__ import annotations
 
@@ -7,10 +8,10 @@ from pathlib import Path
 
 import torch
 
-from models.config import ModelsConfig
-from models.coverage_net import CoverageNet
-from models.depth_net import DepthNet
-from models.occupancy_net import OccupancyNet
+from .config import ModelsConfig
+from .coverage_net import CoverageNet
+from .depth_net import DepthNet
+from .occupancy_net import OccupancyNet
 
 NAMES = ("depth", "occupancy", "coverage")
 
@@ -44,7 +45,7 @@ class Networks:
 
     @classmethod
     def load(cls, path: str | Path, config: ModelsConfig, preset: str | None = None) -> "Networks":
-        """From a weights file (workers/weights_file.py: fp16 parameters and metadata), a learner
+        """From a weights file (models/weights_file.py: fp16 parameters and metadata), a learner
         checkpoint or a bare {depth, occupancy, coverage} mapping, read with weights_only=True.
 
         A file that does not fit `config` is refused with the file named and every mismatch
@@ -54,7 +55,7 @@ class Networks:
         the message."""
         from dataclasses import asdict
 
-        from workers.weights_file import WeightsFileError, config_differences, fit_problems, read_weights
+        from .weights_file import WeightsFileError, config_differences, fit_problems, read_weights
 
         path = Path(path)
         state_dicts, metadata = read_weights(path)

@@ -8,9 +8,9 @@ config is rounded. ``metadata`` is plain data: the preset name, the models confi
 trained with (``dataclasses.asdict(ModelsConfig)``), the training track and what trained it.
 
 Written by ``python -m learner.export_weights`` from a learner checkpoint; read by
-``Networks.load`` (workers/networks.py), which also reads learner checkpoints and bare
-{depth, occupancy, coverage} mappings. Here in workers/ because both the learner (export)
-and the evaluation (loading) may import this room.
+``Networks.load`` (models/networks.py), which also reads learner checkpoints and bare
+{depth, occupancy, coverage} mappings. Here in models/ because the explorers, the learner
+(export) and the evaluation (loading) all stand on this room.
 """
 
 from __future__ import annotations
