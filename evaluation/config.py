@@ -226,7 +226,7 @@ class EvaluationConfig:
         if policy is not None and not isinstance(policy, str):
             policy = [str(name) for name in policy]
         config = EvaluationConfig.from_dict(plain, policy=policy, seed=cfg.get("seed", 0))
-        from workers.config import parse_track
+        from macarons_contracts.tracks import parse_track
 
         if parse_track(cfg.get("track", "rgb")) != "rgb":
             raise ConfigError("track", "is a training setting; task=evaluate flies the perfect-depth planner "

@@ -132,10 +132,10 @@ class LearnerConfig:
     publish_every: updates (all networks together) between two weights versions.
     checkpoint_every: updates between two checkpoints (also one at shutdown).
     wait_s: how long the learner sleeps when it is ahead of the data.
-    track: the training track (top-level `track`, workers.config.TRACKS). In `perfect_depth`
-      the explorers perceive the renderer's depth, so the depth network has nothing to learn
-      for them: replay.depth is forced to 0 (it keeps its initial weights), and the run's
-      updates go to occupancy and coverage only.
+    track: the training track (top-level `track`, macarons_contracts.tracks.TRACKS). In
+      `perfect_depth` the explorers perceive the renderer's depth, so the depth network has
+      nothing to learn for them: replay.depth is forced to 0 (it keeps its initial weights),
+      and the run's updates go to occupancy and coverage only.
     initial_weights: a weights file (models/weights_file.py) or learner checkpoint the three
       networks start from instead of a fresh initialisation; None: fresh networks and the cube
       initialisation. A run that resumes from its own checkpoint ignores it. This is how the
@@ -158,7 +158,7 @@ class LearnerConfig:
 
     @classmethod
     def from_dict(cls, d, replay=None, track=None) -> "LearnerConfig":
-        from workers.config import parse_track
+        from macarons_contracts.tracks import parse_track
 
         section = "learner"
         track = parse_track(track)

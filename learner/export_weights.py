@@ -47,9 +47,9 @@ def run_config(checkpoint: Path, given: str | Path | None) -> tuple[Path, dict]:
 def export(checkpoint: str | Path, output: str | Path, config_path: str | Path | None = None,
            max_bytes: int = MAX_BYTES) -> dict:
     """Write the weights file; returns {"path", "bytes", "parameters", "metadata"}."""
+    from macarons_contracts.tracks import parse_track
     from models.config import ModelsConfig
     from models.networks import Networks
-    from workers.config import parse_track
 
     checkpoint = Path(checkpoint)
     try:

@@ -12,22 +12,10 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
 from conf_errors import ConfigError
+from macarons_contracts.tracks import TRACKS, parse_track
 from workers.margins import MarginConfig
 
 _SECTION = "explorer"
-# The training tracks (top-level `track` key) and the depth each track's explorers perceive
-# with. `rgb` is MACARONS itself; `perfect_depth` is the paper's MACARONS-NBV ablation (the
-# renderer's depth, so occupancy and coverage learn apart from the depth network), never the
-# default and named in every output of a run.
-TRACKS = {"rgb": "network", "perfect_depth": "ground_truth"}
-
-
-def parse_track(value: Any) -> str:
-    """The top-level `track` key: one of TRACKS (absent: "rgb")."""
-    value = "rgb" if value is None else value
-    if not isinstance(value, str) or value not in TRACKS:
-        raise ConfigError("track", f"must be one of {list(TRACKS)}, got {value!r}")
-    return value
 
 
 def _get(d: Mapping, key: str, default):
