@@ -1,5 +1,6 @@
 """A small real memory (one tiny-preset explorer, 3 steps on the tiny castle) shared by the tests."""
 
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
@@ -46,22 +47,33 @@ def tiny_memory(tmp_path_factory):
     captured = []
     original = Reconstruction.occupancy
 
+    network = networks.occupancy.forward
+
     def capture(recon, world_T_cam):
-        # What the explorer feeds the occupancy network (view space), to check the replay.
+        # What the explorer feeds the occupancy network (view space), to check the replay:
+        # computed apart in float64, and ("fed") the very tensors the network was called with.
         from scenes.camera import invert_rigid
         cam_T_world = invert_rigid(world_T_cam)
         captured.append({"surface": recon.surface.filtered() @ cam_T_world[:3, :3].T + cam_T_world[:3, 3],
-                         "proxies": recon.proxies.points @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]})
+                         "proxies": recon.proxies.points @ cam_T_world[:3, :3].T + cam_T_world[:3, 3],
+                         "world_T_cam": np.array(world_T_cam)})
         out = original(recon, world_T_cam)
         captured[-1]["features"] = out[1].numpy()
         return out
 
+    def fed(query, surface, counts, features):
+        captured[-1]["fed"] = {"query": query[0].clone(), "surface": surface[0].clone(),
+                               "features": features[0].clone()}
+        return network(query, surface, counts, features)
+
     Reconstruction.occupancy = capture
+    networks.occupancy.forward = fed
     try:
         with MemoryWriter(store, 0) as writer:
             result = Explorer(explorer_cfg, models, networks, 0, writer, depth="ground_truth").run(
                 scene, int(scene.start_poses[0]), seed=0)
     finally:
         Reconstruction.occupancy = original
+        del networks.occupancy.forward
     return {"url": url, "plain": plain, "scene": scene, "result": result, "models": models,
             "explorer": explorer_cfg, "networks": networks, "captured": captured}
