@@ -66,9 +66,10 @@ def check_scenes(scenes_config, stream=sys.stdout) -> None:
 def evaluate_task(cfg: DictConfig, overrides=None) -> None:
     from evaluation.config import EvaluationConfig
     from scenes.config import ScenesConfig
+    from workers.planner import PlannerSettings
 
     plain = _plain(cfg)
-    config = EvaluationConfig.from_cfg(plain)
+    config = EvaluationConfig.from_cfg(plain, planners=PlannerSettings.from_cfg)
     scenes_config = ScenesConfig.from_cfg(plain)
     check_scene_files(scenes_config)
     run_dir = run_dir_of(cfg)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from evaluation.config import LEARNED_POLICIES, EvaluationConfig
-from evaluation.policy import Observation, Policy, best_with_ties, prefer_unvisited
+from evaluation.policy import best_with_ties, prefer_unvisited
 from evaluation.voxels import OccupancyGrid
+from macarons_contracts.policy import Observation, Policy
 from scenes.types import Box
 
 
@@ -106,8 +107,9 @@ def make_policy(name: str, config: EvaluationConfig) -> Policy:
     if name == "oracle":
         return GreedyOracle()
     if name in LEARNED_POLICIES:
-        # The learned planner lives in the workers room; imported only when asked for.
-        from workers.planner import make_planner
-
-        return make_planner(name, config)
+        # The learned planners are built by their own room (workers/planner.py), whose settings
+        # the launch layer handed in as config.planner (macarons_contracts.planners).
+        if config.planner is None:
+            raise ValueError(f"policy {name!r} needs the planner settings (EvaluationConfig.planner)")
+        return config.planner.policy(name, max_frames=1 + config.steps * config.frames_per_step)
     raise ValueError(f"unknown policy {name!r}")

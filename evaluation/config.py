@@ -16,9 +16,10 @@ from conf_errors import ConfigError
 VARIANTS = ("visibility", "backprojection")
 POLICIES = ("random", "volumetric", "oracle", "macarons", "macarons_perfect_depth",
             "macarons_untrained", "macarons_perfect_depth_untrained")
-# The learned planners (workers.planner): they need the explorer / models sections, gathered
-# into EvaluationConfig.planner by from_cfg; the trained ones also a weights file
-# (evaluation/learned_weights.py), the untrained controls fresh seeded networks.
+# The learned planners (built by workers/planner.py): they need the explorer / models sections,
+# gathered into EvaluationConfig.planner by from_cfg with the reader the launch layer hands it;
+# the trained ones also a weights file (evaluation/learned_weights.py), the untrained controls
+# fresh seeded networks.
 LEARNED_POLICIES = ("macarons", "macarons_perfect_depth", "macarons_untrained",
                     "macarons_perfect_depth_untrained")
 
@@ -138,7 +139,8 @@ class EvaluationConfig:
       learned planners fly with (set by from_cfg when one is asked for), else None.
     diagnostics_every: cadence of the learning diagnostics of the learned planners (and of
       training trajectories), see DiagnosticsConfig; 0: none.
-    planner: workers.planner.PlannerSettings when a learned policy is asked for, else None.
+    planner: the learned planners' settings (macarons_contracts.planners.LearnedPlanners) when a
+      learned policy is asked for, else None.
     """
 
     coverage: CoverageConfig
@@ -215,9 +217,12 @@ class EvaluationConfig:
         )
 
     @staticmethod
-    def from_cfg(cfg: Mapping[str, Any]) -> "EvaluationConfig":
+    def from_cfg(cfg: Mapping[str, Any], planners=None) -> "EvaluationConfig":
         """From a composed config (plain dict or DictConfig): its ``evaluation``
-        section, the top-level ``policy`` and ``seed`` keys."""
+        section, the top-level ``policy`` and ``seed`` keys. planners: the reader of the learned
+        planners' settings, (cfg, weights, seed) -> macarons_contracts.planners.LearnedPlanners
+        (the launch layer passes workers.planner.PlannerSettings.from_cfg); needed only when a
+        learned policy is asked for."""
         if "evaluation" not in cfg or cfg["evaluation"] is None:
             raise ConfigError("evaluation", "section is missing (compose a preset)")
         section = cfg["evaluation"]
@@ -231,17 +236,20 @@ class EvaluationConfig:
         if parse_track(cfg.get("track", "rgb")) != "rgb":
             raise ConfigError("track", "is a training setting; task=evaluate flies the perfect-depth planner "
                                        "as a policy: policy=[macarons_perfect_depth,...]")
-        if set(config.policies) & set(LEARNED_POLICIES):
+        learned = [name for name in config.policies if name in LEARNED_POLICIES]
+        if learned:
             from dataclasses import replace
 
             from evaluation.learned_weights import TRAINED_POLICIES, choose_weights
-            from workers.planner import PlannerSettings
 
-            planner = PlannerSettings.from_cfg(cfg, None, config.seed)
+            if planners is None:
+                raise ValueError(f"{learned} are learned planners: EvaluationConfig.from_cfg needs `planners`, the "
+                                 f"reader of their settings (workers.planner.PlannerSettings.from_cfg)")
+            planner = planners(cfg, None, config.seed)
             if set(config.policies) & set(TRAINED_POLICIES):
                 # Checked here, before any scene is built: a missing or misfit file stops the run.
                 used = choose_weights(config.weights, config.shipped_weights, planner.models, planner.preset)
-                planner = replace(planner, weights=used.path)
+                planner = planner.with_weights(used.path)
                 config = replace(config, weights_used=used)
             config = replace(config, planner=planner)
         return config

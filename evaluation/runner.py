@@ -14,8 +14,8 @@ from evaluation.config import LEARNED_POLICIES, EvaluationConfig
 from evaluation.coverage import CoverageLengths, CoverageTracker
 from evaluation.learning_diagnostics import TrajectoryDiagnostics, decision_candidates
 from evaluation.metrics import auc
-from evaluation.policy import Observation, Policy
 from evaluation.surface_points import SurfacePoints, sample_surface_points
+from macarons_contracts.policy import Observation, Policy
 from scenes.types import Frame
 
 

@@ -2,7 +2,10 @@
 (evaluation/) stand on, so that none of them imports another: interfaces and shared
 definitions, no behaviour of a room.
 
+- policy: Observation and Policy, the next-best-view interface the evaluation flies and the
+  learned planner (workers/planner.py) implements.
+- planners: LearnedPlanners, how the evaluation is handed the learned planners it flies.
 - tracks: the training tracks (top-level `track` key).
 
-Here: conf_errors. Never workers, learner or evaluation.
+Here: scenes (types), conf_errors, numpy. Never workers, learner or evaluation.
 """

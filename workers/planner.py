@@ -1,4 +1,5 @@
-"""The MACARONS next-best-view planner behind the evaluation Policy interface.
+"""The MACARONS next-best-view planner behind the Policy interface the evaluation flies
+(macarons_contracts.policy).
 
 Frozen weights, RGB and poses only (``macarons``), or the same planner fed the
 renderer's depth instead of the depth network (``macarons_perfect_depth``, the
@@ -24,7 +25,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from evaluation.policy import Observation, Policy
+from macarons_contracts.planners import LearnedPlanners
+from macarons_contracts.policy import Observation, Policy
 from models.config import ModelsConfig
 from models.networks import Networks
 from scenes.types import Box
@@ -39,8 +41,9 @@ LEARNED_POLICIES = tuple(LEARNED_VARIANTS)
 
 
 @dataclass(frozen=True)
-class PlannerSettings:
-    """What the learned planners need besides the evaluation config.
+class PlannerSettings(LearnedPlanners):
+    """What the learned planners need besides the evaluation config; the evaluation's
+    macarons_contracts.planners.LearnedPlanners (the launch layer hands it PlannerSettings.from_cfg).
 
     explorer, models: the room configs; weights: the weights file of the trained variants
     (None when only untrained ones are asked for); seed: of the untrained variants' fresh
@@ -63,6 +66,18 @@ class PlannerSettings:
         from dataclasses import asdict
         return {"explorer": self.explorer.as_dict(), "models": asdict(self.models),
                 "weights": self.weights, "seed": self.seed, "preset": self.preset}
+
+    def with_weights(self, path: str) -> "PlannerSettings":
+        from dataclasses import replace
+        return replace(self, weights=path)
+
+    def policy(self, name: str, max_frames: int) -> "MacaronsPlanner":
+        """A fresh planner for the learned policy `name` (one of LEARNED_VARIANTS)."""
+        if name not in LEARNED_VARIANTS:
+            raise ValueError(f"unknown learned policy {name!r}")
+        perfect_depth, trained = LEARNED_VARIANTS[name]
+        return MacaronsPlanner(self.explorer, self.models, planner_networks(self, trained),
+                               perfect_depth=perfect_depth, max_frames=max_frames, name=name)
 
 
 class MacaronsPlanner(Policy):
@@ -141,7 +156,4 @@ def make_planner(name: str, config) -> MacaronsPlanner:
     settings = config.planner
     if settings is None:
         raise ValueError(f"policy {name!r} needs the planner settings (EvaluationConfig.planner)")
-    perfect_depth, trained = LEARNED_VARIANTS[name]
-    return MacaronsPlanner(settings.explorer, settings.models, planner_networks(settings, trained),
-                           perfect_depth=perfect_depth,
-                           max_frames=1 + config.steps * config.frames_per_step, name=name)
+    return settings.policy(name, max_frames=1 + config.steps * config.frames_per_step)

@@ -3,7 +3,7 @@ import pytest
 
 from evaluation.baselines import GreedyOracle, RandomWalk
 from evaluation.coverage import CoverageLengths, coverage_curve
-from evaluation.policy import Observation, Policy
+from macarons_contracts.policy import Observation, Policy
 from evaluation.runner import evaluate, ground_truth_points, run_trajectory
 from tests.evaluation.scenes_for_tests import blocks_scene, small_config
 

@@ -19,11 +19,16 @@ from evaluation.reports import write_reports
 from evaluation.runner import Trajectory
 from models.config import ModelsConfig
 from models.networks import Networks
-from workers.planner import make_planner
+from workers.planner import PlannerSettings, make_planner
 
 from weights_for_tests import ROOT, preset, write_weights_file
 
 SCENE = "scene.procedural=[{family:castle,seed:0}]"
+
+
+def launched_config(plain):
+    """EvaluationConfig.from_cfg as launch.py calls it: with the learned planners' reader."""
+    return EvaluationConfig.from_cfg(plain, planners=PlannerSettings.from_cfg)
 
 
 def composed(*overrides, preset_name="tiny"):
@@ -59,7 +64,7 @@ def test_the_shipped_file_is_repository_relative_per_preset(tmp_path, monkeypatc
 def test_untrained_controls_fly_fresh_seeded_networks_and_need_no_file(tmp_path, tiny_models):
     plain = composed("policy=[macarons_untrained,macarons_perfect_depth_untrained]", "seed=5",
                      f"evaluation.shipped_weights={tmp_path / 'absent.pt'}")
-    config = EvaluationConfig.from_cfg(plain)
+    config = launched_config(plain)
     assert config.weights_used is None and config.planner.weights is None
     expected = Networks.fresh(tiny_models, 5).state_dicts()
     for name, perfect in (("macarons_untrained", False), ("macarons_perfect_depth_untrained", True)):
@@ -76,7 +81,7 @@ def test_untrained_controls_fly_fresh_seeded_networks_and_need_no_file(tmp_path,
 
 def test_trained_policies_use_the_shipped_weights_when_none_are_given(tiny_weights):
     path, nets = tiny_weights
-    config = EvaluationConfig.from_cfg(composed("policy=[macarons,macarons_untrained]", "seed=0",
+    config = launched_config(composed("policy=[macarons,macarons_untrained]", "seed=0",
                                                 f"evaluation.shipped_weights={path}"))
     assert config.weights_used.origin == "shipped" and config.weights_used.path == str(path)
     assert config.planner.weights == str(path)
@@ -96,7 +101,7 @@ def test_trained_policies_use_the_shipped_weights_when_none_are_given(tiny_weigh
 
 def test_given_weights_win_and_a_missing_control_is_pointed_out(tmp_path, tiny_weights):
     path, _ = tiny_weights
-    config = EvaluationConfig.from_cfg(composed("policy=[macarons_perfect_depth]", f"evaluation.weights={path}",
+    config = launched_config(composed("policy=[macarons_perfect_depth]", f"evaluation.weights={path}",
                                                 f"evaluation.shipped_weights={tmp_path / 'absent.pt'}"))
     assert config.weights_used.origin == "evaluation.weights"
     lines = announcements(config)
@@ -107,13 +112,13 @@ def test_given_weights_win_and_a_missing_control_is_pointed_out(tmp_path, tiny_w
 def test_missing_shipped_weights_say_how_to_get_them(tmp_path):
     missing = tmp_path / "weights" / "macarons-tiny.pt"
     with pytest.raises(ConfigError) as error:
-        EvaluationConfig.from_cfg(composed("policy=[random,macarons]", f"evaluation.shipped_weights={missing}"))
+        launched_config(composed("policy=[random,macarons]", f"evaluation.shipped_weights={missing}"))
     message = str(error.value)
     assert error.value.key == "evaluation.weights"
     assert str(missing) in message and "python -m learner.export_weights" in message
     assert "python launch.py preset=tiny" in message and "macarons_untrained" in message
     with pytest.raises(ConfigError, match="does not exist") as error:
-        EvaluationConfig.from_cfg(composed("policy=macarons", f"evaluation.weights={missing}"))
+        launched_config(composed("policy=macarons", f"evaluation.weights={missing}"))
     assert error.value.key == "evaluation.weights"
 
 
@@ -122,7 +127,7 @@ def test_weights_of_another_preset_are_refused_with_what_differs(tmp_path):
     path = tmp_path / "macarons-cpu.pt"
     write_weights_file(path, cpu_models, preset_name="cpu")
     with pytest.raises(ConfigError) as error:
-        EvaluationConfig.from_cfg(composed("policy=macarons", f"evaluation.weights={path}"))
+        launched_config(composed("policy=macarons", f"evaluation.weights={path}"))
     message = str(error.value)
     assert error.value.key == "evaluation.weights" and str(path) in message
     assert "trained for preset 'cpu'" in message and "the configured preset 'tiny'" in message
@@ -138,16 +143,16 @@ def test_a_models_config_that_keeps_the_shapes_is_refused_too(tmp_path, tiny_mod
     path = tmp_path / "w.pt"
     write_weights_file(path, tiny_models, metadata_models=other)
     with pytest.raises(ConfigError, match=r"models\.depth\.d_min: file") as error:
-        EvaluationConfig.from_cfg(composed("policy=macarons", f"evaluation.weights={path}"))
+        launched_config(composed("policy=macarons", f"evaluation.weights={path}"))
     assert "shape" not in str(error.value)
 
 
 def test_evaluate_refuses_the_training_track():
     with pytest.raises(ConfigError, match="macarons_perfect_depth") as error:
-        EvaluationConfig.from_cfg(composed("policy=random", "track=perfect_depth"))
+        launched_config(composed("policy=random", "track=perfect_depth"))
     assert error.value.key == "track"
     with pytest.raises(ConfigError) as error:
-        EvaluationConfig.from_cfg(composed("policy=random", "track=depthless"))
+        launched_config(composed("policy=random", "track=depthless"))
     assert error.value.key == "track"
 
 
@@ -162,7 +167,7 @@ def trajectory(scene, policy, start, coverage):
 
 def test_reports_show_what_learning_adds(tmp_path, tiny_weights):
     path, _ = tiny_weights
-    config = EvaluationConfig.from_cfg(composed("policy=[random,macarons,macarons_untrained]",
+    config = launched_config(composed("policy=[random,macarons,macarons_untrained]",
                                                 f"evaluation.shipped_weights={path}"))
     curves = {("a", "random"): [0.1, 0.2, 0.3], ("a", "macarons"): [0.2, 0.5, 0.8],
               ("a", "macarons_untrained"): [0.2, 0.4, 0.6], ("b", "random"): [0.0, 0.1, 0.2],
@@ -190,14 +195,14 @@ def test_reports_show_what_learning_adds(tmp_path, tiny_weights):
 def test_weights_of_the_perfect_depth_track_warn_the_rgb_planner(tmp_path, tiny_models):
     path = tmp_path / "w.pt"
     write_weights_file(path, tiny_models, track="perfect_depth")
-    config = EvaluationConfig.from_cfg(composed("policy=[macarons,macarons_perfect_depth]",
+    config = launched_config(composed("policy=[macarons,macarons_perfect_depth]",
                                                 f"evaluation.weights={path}"))
     lines = announcements(config)
     assert any(line.startswith("macarons: warning:") and "never trained" in line for line in lines)
     assert not any(line.startswith("macarons_perfect_depth: warning") for line in lines)
     # A perfect-depth run that started from a weights file carries that file's depth network.
     write_weights_file(path, tiny_models, track="perfect_depth", started_from="weights/earlier.pt")
-    lines = announcements(EvaluationConfig.from_cfg(composed("policy=[macarons]", f"evaluation.weights={path}")))
+    lines = announcements(launched_config(composed("policy=[macarons]", f"evaluation.weights={path}")))
     warning = next(line for line in lines if line.startswith("macarons: warning:"))
     assert "never trained" not in warning and "theirs is the one of weights/earlier.pt" in warning
     assert any("started from weights/earlier.pt" in line for line in lines)

@@ -68,7 +68,7 @@ def test_learned_policies_are_registered_with_their_weights_key(tmp_path):
     cfg["evaluation"] = dict(cfg["evaluation"], weights=str(path))
     cfg["policy"] = ["random", "macarons", "macarons_perfect_depth", "macarons_perfect_depth_untrained"]
     cfg["margin"] = {"schedule": "arctan"}
-    config = EvaluationConfig.from_cfg(cfg)
+    config = EvaluationConfig.from_cfg(cfg, planners=PlannerSettings.from_cfg)
     assert isinstance(config.planner, PlannerSettings) and config.planner.weights == str(path)
     for name, perfect_depth in (("macarons_perfect_depth", True), ("macarons_perfect_depth_untrained", True),
                                 ("macarons", False)):
