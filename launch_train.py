@@ -67,6 +67,7 @@ def checked_initial_weights(given: str, models, preset: str | None) -> Path:
 def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     """Every room's config from the plain dict; raises ConfigError naming the key."""
     from evaluation.config import EvaluationConfig
+    from evaluation.explorer_log import ExplorerGroundTruth
     from learner.config import BudgetConfig, LearnerConfig
     from learner.replay import replay_settings
     from learner.service import LearnerSpec
@@ -121,6 +122,8 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
         evaluation = EvaluationConfig.from_dict(plain.get("evaluation"), policy="random", seed=seed)
     coverage = evaluation.coverage if evaluation is not None and train.get("log_coverage", False) else None
     diagnostics = evaluation.diagnostics if evaluation is not None else None
+    ground_truth = None if coverage is None and diagnostics is None else ExplorerGroundTruth(
+        coverage, diagnostics, seed, explorer.steps, explorer.sensor_range)
     url = memory.url or str(run_dir / "memory.zarr")
     fault = plain.get("fault")
     if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
@@ -134,8 +137,8 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                                threads=threads["learner"])
     explorer_spec = ExplorerSpec(explorer=explorer, models=models, memory=memory, scenes=scenes,
                                  memory_url=url, run_dir=str(run_dir), workers=max(workers, 1), seed=seed,
-                                 coverage=coverage, fault=fault, threads=threads["explorer"],
-                                 profile_dir=ray_section.get("profile_dir"), diagnostics=diagnostics)
+                                 ground_truth=ground_truth, fault=fault, threads=threads["explorer"],
+                                 profile_dir=ray_section.get("profile_dir"))
     return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
                       ray_log_to_console=log_to_console,

@@ -5,6 +5,8 @@ definitions, no behaviour of a room.
 - policy: Observation and Policy, the next-best-view interface the evaluation flies and the
   learned planner (workers/planner.py) implements.
 - planners: LearnedPlanners, how the evaluation is handed the learned planners it flies.
+- ground_truth: GroundTruthLog, the ground truth an explorer logs (never trains on), handed to
+  workers.service.ExplorerService by the launch layer.
 - tracks: the training tracks (top-level `track` key).
 
 Here: scenes (types), conf_errors, numpy. Never workers, learner or evaluation.

@@ -16,7 +16,8 @@ and are not stored (frame 0 of the memory is the start frame).
 
 Learning diagnostics (run(..., diagnostics=...)): an observer that measures the networks
 against ground truth (evaluation.learning_diagnostics.TrajectoryDiagnostics, built by the
-caller: this room does not read ground truth). It is shown the rendered frames, what was
+caller, e.g. the launch layer's macarons_contracts.ground_truth.GroundTruthLog handed to
+workers.service: this room does not read ground truth). It is shown the rendered frames, what was
 perceived of them and each Decision after the fact; nothing it computes flows back into the
 trajectory, the records or the networks, and it draws none of the explorer's random numbers
 (tests/workers/test_rgb_only_guard.py).

@@ -20,16 +20,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from macarons_contracts.ground_truth import GroundTruthLog
+
 
 @dataclass(frozen=True)
 class ExplorerSpec:
-    """explorer, models, memory, scenes: the rooms' typed configs; coverage: an
-    evaluation CoverageConfig to log the ground-truth coverage of each finished trajectory
-    (None: not logged); run_dir: the run folder; fault: {"explorer", "after_steps"} makes that
-    explorer's process exit once (tests); threads: torch threads of the process; profile_dir:
-    where the actor writes a cProfile of each run() (None: no profile); diagnostics: an
-    evaluation DiagnosticsConfig, the learning diagnostics of each trajectory from ground
-    truth (None: none; logged, never trained on)."""
+    """explorer, models, memory, scenes: the rooms' typed configs; run_dir: the run folder;
+    ground_truth: what each trajectory logs from ground truth, never trains on (its coverage
+    curve, its learning diagnostics), built by the launch layer
+    (macarons_contracts.ground_truth.GroundTruthLog; None: nothing); fault: {"explorer",
+    "after_steps"} makes that explorer's process exit once (tests); threads: torch threads of
+    the process; profile_dir: where the actor writes a cProfile of each run() (None: no
+    profile)."""
 
     explorer: object
     models: object
@@ -39,11 +41,10 @@ class ExplorerSpec:
     run_dir: str
     workers: int
     seed: int = 0
-    coverage: object = None
+    ground_truth: GroundTruthLog | None = None
     threads: int = 1
     fault: dict | None = None
     profile_dir: str | None = None
-    diagnostics: object = None
 
 
 class StopRequested(Exception):
@@ -69,7 +70,6 @@ class ExplorerService:
         self.spec, self.explorer_id, self.link = spec, int(explorer_id), link
         self.share = scene_share(len(spec.scenes.scenes), spec.workers, self.explorer_id)
         self._scenes: dict[int, object] = {}
-        self._points: dict[int, object] = {}
         self.store = MemoryStore.open(spec.memory_url)
         self.writer = MemoryWriter.from_config(self.store, self.explorer_id, spec.memory)
         networks = Networks.fresh(spec.models, spec.seed)
@@ -144,7 +144,6 @@ class ExplorerService:
 
             config = self.spec.scenes.scenes[index]
             self._scenes = {index: build_scene(scene_mesh_for(config), config, self.spec.scenes.camera, config.name)}
-            self._points = {}
         return self._scenes[index]
 
     def prepare(self) -> str:
@@ -167,7 +166,8 @@ class ExplorerService:
             cpu_before, thread_cpu_before, began_at = time.process_time(), time.thread_time(), time.time()
             versions_before = set(self.versions_used)
             self.versions_used = set()
-            self._diagnostics = self._diagnostics_for(scene, scene_index)
+            ground_truth = self.spec.ground_truth
+            self._diagnostics = None if ground_truth is None else ground_truth.diagnostics(scene, scene_index)
             try:
                 result = self.explorer.run(scene, start, seed, trajectory=number, diagnostics=self._diagnostics)
             except StopRequested:
@@ -189,61 +189,12 @@ class ExplorerService:
                        "pose_indices": result.pose_indices.tolist(),
                        "diagnostics_s": result.timings["diagnostics"]}
             self.versions_used |= versions_before
-            if self.spec.coverage is not None:
-                summary.update(self._coverage(scene, scene_index, result.pose_indices))
-            if result.diagnostics is not None:
-                from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
-
-                summary.update({key: result.diagnostics[key] for key in DIAGNOSTIC_KEYS},
-                               diagnostics=result.diagnostics)
+            if ground_truth is not None:
+                summary.update(ground_truth.summary(scene, scene_index, result.pose_indices, result.diagnostics))
             self.finished.append(summary)
             done.append(summary)
         self.writer.flush()
         return done
-
-    def _ground_truth_points(self, scene, scene_index: int, n_points: int):
-        """The scene's ground-truth surface points (evaluation.surface_points), sampled once per
-        scene and count, seeded by (seed, scene): the coverage log and the diagnostics share them."""
-        from evaluation.surface_points import sample_surface_points
-
-        key = (scene_index, n_points)
-        if key not in self._points:
-            seed = int(np.random.SeedSequence([self.spec.seed, scene_index]).generate_state(1)[0])
-            self._points[key] = sample_surface_points(scene.surface_triangles(), scene.box, n_points, seed,
-                                                      inside=scene.inside)
-        return self._points[key]
-
-    def _diagnostics_for(self, scene, scene_index: int):
-        """The learning diagnostics of the next trajectory (None when off): ground truth the
-        explorer shows its frames and decisions to, logged only (evaluation/learning_diagnostics.py)."""
-        config = self.spec.diagnostics
-        if config is None:
-            return None
-        from evaluation.coverage import CoverageLengths, CoverageTracker
-        from evaluation.learning_diagnostics import TrajectoryDiagnostics
-
-        points = self._ground_truth_points(scene, scene_index, config.coverage.n_points)
-        tracker = CoverageTracker(points.points, scene.K,
-                                  CoverageLengths.from_config(config.coverage, scene.box.diagonal),
-                                  config.coverage.variant, points.outward)
-        return TrajectoryDiagnostics(scene, tracker, config.every, self.spec.explorer.steps,
-                                     depth_range=self.spec.explorer.sensor_range)
-
-    def _coverage(self, scene, scene_index: int, pose_indices) -> dict:
-        """Ground-truth coverage after each pose frame (logged only, never trained on)."""
-        from evaluation.coverage import CoverageLengths, CoverageTracker
-        from evaluation.metrics import auc
-
-        config = self.spec.coverage
-        points = self._ground_truth_points(scene, scene_index, config.n_points)
-        tracker = CoverageTracker(points.points, scene.K, CoverageLengths.from_config(config, scene.box.diagonal),
-                                  config.variant, points.outward)
-        curve = []
-        for pose in pose_indices:
-            frame = scene.render_pose(int(pose))
-            curve.append(tracker.add(frame.depth, frame.world_T_cam))
-        curve = np.asarray(curve)
-        return {"coverage": curve.tolist(), "auc": float(auc(curve))}
 
     # ---- control and reporting --------------------------------------------------------------------
     def stop(self) -> None:
