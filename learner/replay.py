@@ -228,27 +228,25 @@ def newest_occupancy_targets(store, batch: Batch) -> np.ndarray:
     committed step of their trajectory (paper: stored points' values are updated as the
     camera sees more); an item whose slot was reused meanwhile, or whose query was never
     carved, keeps the target stored with its step."""
-    from memory_store import DamagedStoreError, layout
-    from memory_store.reading import read_step_array
+    from memory_store import DamagedStoreError, newest_step, read_held_step_array
 
     targets = np.array(batch.arrays["query_occupancy"], dtype=np.uint8, copy=True)
     ids = batch.ids
     for i in range(batch.size):
-        explorer, slot = int(ids.explorer_id[i]), int(ids.slot[i])
-        table = store.read_commit_table(explorer)
-        committed = int(table[slot, layout.COMMITTED])
-        if int(table[slot, layout.GENERATION]) != int(ids.generation[i]) or committed <= int(ids.step[i]) + 1:
+        explorer, slot, generation = int(ids.explorer_id[i]), int(ids.slot[i]), int(ids.generation[i])
+        newest = newest_step(store, explorer, slot, generation)
+        if newest is None or newest <= int(ids.step[i]):
             continue
         try:
-            carving = read_step_array(store, explorer, slot, "proxy_carving", committed - 1)
+            carving = read_held_step_array(store, explorer, slot, generation, "proxy_carving", newest)
         except DamagedStoreError as error:
             # The targets stored with the item's own step were read and verified with it; a
             # damaged newer carving row only stops them from being updated.
-            _warn_once(("carving", explorer, slot, int(ids.generation[i]), committed - 1),
+            _warn_once(("carving", explorer, slot, generation, newest),
                        f"occupancy targets of explorer {explorer} slot {slot} not updated: {error}")
             continue
-        if int(store.read_commit_table(explorer)[slot, layout.GENERATION]) != int(ids.generation[i]):
-            continue                                   # reused while reading (seqlock)
+        if carving is None:
+            continue                                   # reused while reading
         count = int(batch.arrays["query_count"][i][0])
         index = np.asarray(batch.arrays["query_index"][i][:count], dtype=np.int64)
         state = carving[index]

@@ -12,7 +12,7 @@ from memory_store.errors import (
     StoreMismatchError,
     WriterStateError,
 )
-from memory_store.reading import read_frames, read_step, read_step_array
+from memory_store.reading import newest_step, read_frames, read_held_step_array, read_step, read_step_array
 from memory_store.records import StepRecord, TrajectoryMeta
 from memory_store.sampler import MemorySampler
 from memory_store.schema import ArraySpec, Codec, Schema, StoreSettings
@@ -23,6 +23,7 @@ __all__ = [
     "ArraySpec", "Batch", "BatchIds", "CheckReport", "Codec", "DamagedStoreError", "ExplorerStats",
     "MemoryConfig", "MemorySampler", "MemoryStore", "MemoryStoreError", "MemoryWriter", "NotAStoreError",
     "RaggedArray", "RecordError", "SampleTimeout", "SamplingKind", "Schema", "StepRecord", "StoreMismatchError",
-    "StoreSettings", "TrajectoryMeta", "WriterStateError", "check", "read_frames", "read_step", "read_step_array",
+    "StoreSettings", "TrajectoryMeta", "WriterStateError", "check", "newest_step", "read_frames",
+    "read_held_step_array", "read_step", "read_step_array",
 ]
 

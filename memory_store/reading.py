@@ -1,8 +1,10 @@
 """Named reads of one committed step, for tools, checks and single-array lookups (the
 learner's batches go through MemorySampler). They hide the layout: frames chunked per step,
-packs, append offsets. No seqlock here: callers that race a writer check the slot's
-generation themselves (learner.replay.newest_occupancy_targets does). A chunk missing or
-failing its checksum raises (memory_store.integrity), never reads as zeros."""
+packs, append offsets. read_step and read_step_array take no seqlock; a reader that races a
+writer names the trajectory it means by the slot's generation (a memory_store.BatchIds
+entry's) and reads through newest_step and read_held_step_array, which check it against the
+commit table (learner.replay.newest_occupancy_targets does). A chunk missing or failing its
+checksum raises (memory_store.integrity), never reads as zeros."""
 
 from __future__ import annotations
 
@@ -41,6 +43,27 @@ def read_step_array(store: MemoryStore, explorer_id: int, slot: int, name: str, 
         return _read(store, f"{prefix}/{name}", step)
     packed = _read(store, f"{prefix}/{layout.pack_name(spec.pack)}", step)
     return layout.unpack_rows(store.schema, spec.pack, packed)[name]
+
+
+def newest_step(store: MemoryStore, explorer_id: int, slot: int, generation: int) -> int | None:
+    """The newest committed step of the trajectory in a slot, while the slot still holds
+    trajectory generation `generation`; None once it was reused (or holds no committed step)."""
+    row = store.read_commit_table(explorer_id)[slot]
+    if int(row[layout.GENERATION]) != int(generation) or int(row[layout.COMMITTED]) == 0:
+        return None
+    return int(row[layout.COMMITTED]) - 1
+
+
+def read_held_step_array(store: MemoryStore, explorer_id: int, slot: int, generation: int, name: str,
+                         step: int) -> np.ndarray | None:
+    """read_step_array of a committed step (newest_step tells which are) of the trajectory of
+    generation `generation`, or None when the slot was reused while reading: the generation is
+    bumped before a new trajectory writes, so a value read while it stayed is that trajectory's
+    (a seqlock). A damaged chunk raises DamagedStoreError."""
+    value = read_step_array(store, explorer_id, slot, name, step)
+    if int(store.read_commit_table(explorer_id)[slot, layout.GENERATION]) != int(generation):
+        return None
+    return value
 
 
 def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> StepRecord:

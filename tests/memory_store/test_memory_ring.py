@@ -105,3 +105,31 @@ def test_reopen_continues_the_ring_and_keeps_cut_trajectories(store, tmp_path):
         assert np.array_equal(got.arrays["occ_index"][0], tiny.step_record(2, cut, step).row["occ_index"])
     with pytest.raises(KeyError):
         sampler.read("step", 2, cut, 3)
+
+
+def test_single_reads_name_their_trajectory_by_the_slot_generation(store, monkeypatch):
+    """newest_step / read_held_step_array: the seqlock of one array read, in the store's terms."""
+    from memory_store import newest_step, read_held_step_array, reading
+
+    writer = MemoryWriter(store, 0)
+    first = tiny.begin(writer)                                  # slot 0, generation 1
+    assert newest_step(store, 0, 0, 1) is None                  # nothing committed yet
+    for step in range(3):
+        writer.write_step(tiny.step_record(0, first, step))
+    writer.end_trajectory()
+    assert newest_step(store, 0, 0, 1) == 2
+    assert newest_step(store, 0, 0, 2) is None                  # not the trajectory held
+    np.testing.assert_array_equal(read_held_step_array(store, 0, 0, 1, "occ_index", 1),
+                                  tiny.step_record(0, first, 1).row["occ_index"])
+    for _ in range(K - 1):
+        tiny.write_trajectory(writer)
+    original = reading.read_step_array
+
+    def overtaken(*args):
+        value = original(*args)
+        tiny.begin(writer)                                      # slot 0 reused while it was read
+        return value
+
+    monkeypatch.setattr(reading, "read_step_array", overtaken)
+    assert read_held_step_array(store, 0, 0, 1, "occ_index", 1) is None
+    assert newest_step(store, 0, 0, 1) is None and newest_step(store, 0, 0, 2) is None
