@@ -16,7 +16,7 @@ def open_memory(plan, task: str, write: bool = True):
     training run would create the memory."""
     from memory_store import MemoryStore
     from memory_store.errors import NotAStoreError
-    from workers.step_record import explorer_schema, macarons_store_settings
+    from macarons_contracts.step_record import explorer_schema, macarons_store_settings
 
     spec = plan.explorer
     camera = spec.scenes.camera

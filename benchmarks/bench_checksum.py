@@ -37,7 +37,7 @@ from zarr.core.buffer import default_buffer_prototype
 from bench_memory import fly, preset, tree_bytes, write_trajectory
 from learner.replay import sampling_kinds
 from memory_store import MemorySampler, MemoryStore, check, layout
-from workers.step_record import explorer_schema, macarons_store_settings
+from macarons_contracts.step_record import explorer_schema, macarons_store_settings
 
 VARIANTS = ("crc32c", "no checksum")
 

@@ -53,8 +53,9 @@ from workers.depth_source import DepthSource
 from workers.explorer import build_step_record, supervised_queries
 from workers.margins import carving_margin
 from workers.reconstruction import Reconstruction, unvisited_first
-from workers.step_record import (SHIPPED_CODECS, MemoryCodecs, StepRecord, StoredSurfaceOrder, Trajectory0, _blosc,
-                                 blosc_codecs, explorer_schema, macarons_store_settings)
+from macarons_contracts.step_record import (SHIPPED_CODECS, MemoryCodecs, StepRecord, Trajectory0, _blosc, blosc_codecs,
+                                            explorer_schema, macarons_store_settings)
+from workers.step_record import StoredSurfaceOrder
 from memory_store.schema import Codec
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,7 +7,10 @@ definitions, no behaviour of a room.
 - planners: LearnedPlanners, how the evaluation is handed the learned planners it flies.
 - ground_truth: GroundTruthLog, the ground truth an explorer logs (never trains on), handed to
   workers.service.ExplorerService by the launch layer.
+- step_record: StepRecord and the MACARONS memory schema, what an explorer writes and the
+  learner replays (the replay recipe).
 - tracks: the training tracks (top-level `track` key).
 
-Here: scenes (types), conf_errors, numpy. Never workers, learner or evaluation.
+Here: scenes (types), memory_store (its generic record and schema types), conf_errors, numpy.
+Never workers, learner or evaluation.
 """

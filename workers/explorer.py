@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from macarons_contracts.step_record import StepRecord, Trajectory0
 from memory_store.records import TrajectoryMeta
 from models.config import ModelsConfig
 from models.networks import Networks
@@ -38,7 +39,7 @@ from workers.config import ExplorerConfig
 from workers.depth_source import DepthSource, GroundTruthDepth, NetworkDepth
 from workers.margins import carving_margin
 from workers.reconstruction import Reconstruction, choose_best, unvisited_first
-from workers.step_record import StepRecord, StoredSurfaceOrder, Trajectory0, coverage_candidates
+from workers.step_record import StoredSurfaceOrder, coverage_candidates
 
 
 @dataclass(frozen=True)
@@ -232,7 +233,7 @@ def build_step_record(recon: Reconstruction, explorer_id: int, trajectory: int, 
                       history_packed: np.ndarray, query_index: np.ndarray, occupied: np.ndarray,
                       known: np.ndarray, written_surface: int, written_filtered: int,
                       surface_order: StoredSurfaceOrder) -> StepRecord:
-    """The StepRecord of one NBV step (layout and replay recipe: workers/step_record.py).
+    """The StepRecord of one NBV step (layout and replay recipe: macarons_contracts/step_record.py).
 
     occupancy (P,) and history_packed (P, B) as they were when the step decided (its start);
     occupied / known (P,) bool the carving after its frames; written_*: rows of S_t / S'_t

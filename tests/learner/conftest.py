@@ -33,7 +33,7 @@ def tiny_memory(tmp_path_factory):
     from workers.explorer import Explorer
     from models.networks import Networks
     from workers.reconstruction import Reconstruction
-    from workers.step_record import explorer_schema, macarons_store_settings
+    from macarons_contracts.step_record import explorer_schema, macarons_store_settings
 
     plain = tiny_config("explorer.steps=3")
     scenes = ScenesConfig.from_cfg(plain)

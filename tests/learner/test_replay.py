@@ -14,7 +14,7 @@ from models.camera_history import encode_history, unpack_history
 from scenes.camera import invert_rigid
 from memory_store import MemorySampler, MemoryStore
 from scenes.config import CameraConfig
-from workers.step_record import read_step
+from macarons_contracts.step_record import read_step
 
 
 def _setup(tiny_memory, augment=False, replay=None, learner=None):

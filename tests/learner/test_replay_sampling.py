@@ -36,7 +36,7 @@ def flown(compose_tiny, tmp_path_factory):
     from workers.config import ExplorerConfig
     from workers.explorer import Explorer
     from models.networks import Networks
-    from workers.step_record import explorer_schema, macarons_store_settings
+    from macarons_contracts.step_record import explorer_schema, macarons_store_settings
 
     plain = compose_tiny(f"explorer.steps={max(max(s) for s in STEPS.values())}")
     scenes = ScenesConfig.from_cfg(plain)

@@ -13,7 +13,7 @@ from models.config import ModelsConfig
 from workers.explorer import Explorer
 from models.networks import Networks
 from workers.reconstruction import Reconstruction
-from workers.step_record import explorer_schema, macarons_store_settings
+from macarons_contracts.step_record import explorer_schema, macarons_store_settings
 
 
 @pytest.fixture(scope="module")

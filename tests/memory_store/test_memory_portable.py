@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def tiny_schema_and_settings():
     from models.config import ModelsConfig
     from workers.config import ExplorerConfig
-    from workers.step_record import explorer_schema, macarons_store_settings
+    from macarons_contracts.step_record import explorer_schema, macarons_store_settings
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         plain = OmegaConf.to_container(compose("config", overrides=["preset=tiny", "explorer.steps=2"]), resolve=True)

@@ -57,7 +57,7 @@ def test_weights_versions_advance_and_reach_every_explorer(smoke_run):
                 versions |= set(t["weights_versions"])
         assert len(versions) >= 2, (explorer, versions)
     store = MemoryStore.open(run_dir / "memory.zarr", read_only=True)
-    from workers.step_record import read_step
+    from macarons_contracts.step_record import read_step
     for explorer in (0, 1):
         recorded = [read_step(store, explorer, 0, s).weights_version for s in range(STEPS)]
         assert recorded == sorted(recorded) and recorded[-1] > 0

@@ -9,8 +9,8 @@ import pytest
 from memory_store import MemoryStore, MemoryWriter, read_frames
 from workers.explorer import Explorer
 from models.networks import Networks
-from workers.step_record import (StepRecord, explorer_schema, macarons_store_settings, read_step,
-                                 surface_capacity_of)
+from macarons_contracts.step_record import (StepRecord, explorer_schema, macarons_store_settings, read_step,
+                                            surface_capacity_of)
 
 from explorer_fixtures import castle, explorer_config, models_config
 
@@ -160,7 +160,7 @@ def test_a_store_of_the_previous_schema_is_refused_with_what_differs(tmp_path):
     from memory_store import StoreMismatchError
     from memory_store import layout
     from memory_store.schema import LAYOUT_VERSION
-    from workers.step_record import SCHEMA_VERSION
+    from macarons_contracts.step_record import SCHEMA_VERSION
 
     models = models_config()
     config = explorer_config(steps=2, proxies=50, occupancy_queries=8)
