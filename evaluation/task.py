@@ -7,23 +7,11 @@ of launch_evaluate.py as its `fly` when workers > 1).
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
 from evaluation.config import EvaluationConfig
 from evaluation.reports import write_reports
 from evaluation.runner import Trajectory
-
-
-def scene_record(scene) -> dict:
-    """What a trajectory file needs to rebuild the scene: its description plus
-    the scene and camera settings it was built from (when the Scene has them)."""
-    record = dict(scene.description())
-    for attribute in ("config", "camera"):
-        value = getattr(scene, attribute, None)
-        if is_dataclass(value):
-            record[f"{attribute}_settings"] = asdict(value)
-    return record
 
 
 def fly_in_process(scenes_config, config: EvaluationConfig, folder: Path, items, progress) -> list:

@@ -12,7 +12,7 @@ choices, the same.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
 import torch
@@ -21,6 +21,17 @@ from evaluation.config import EvaluationConfig
 from evaluation.runner import Trajectory, ground_truth_points, run_trajectory, start_poses, trajectory_seed
 
 TORCH_THREADS = 1
+
+
+def scene_record(scene) -> dict:
+    """What a trajectory file needs to rebuild the scene: its description plus
+    the scene and camera settings it was built from (when the Scene has them)."""
+    record = dict(scene.description())
+    for attribute in ("config", "camera"):
+        value = getattr(scene, attribute, None)
+        if is_dataclass(value):
+            record[f"{attribute}_settings"] = asdict(value)
+    return record
 
 
 @dataclass(frozen=True)
@@ -47,7 +58,7 @@ def evaluation_items(n_scenes: int, config: EvaluationConfig) -> list[Evaluation
 @dataclass(frozen=True)
 class ItemResult:
     """What a worker returns for an item: the trajectory and the record of its scene
-    (evaluation.task.scene_record, for results.json)."""
+    (scene_record, for results.json)."""
 
     item: EvaluationItem
     trajectory: Trajectory
@@ -68,7 +79,6 @@ class EvaluationWorker:
     def scene(self, number: int):
         """(scene, ground-truth points, record) of scene `number`, built on first use."""
         if number not in self._scenes:
-            from evaluation.task import scene_record
             from scenes.scene import build_scene, scene_mesh_for
 
             entry = self.scenes_config.scenes[number]
