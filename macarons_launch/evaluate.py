@@ -18,9 +18,10 @@ from macarons_launch.scene_checks import check_scene_files
 def evaluate_task(cfg: DictConfig, overrides=None) -> None:
     from evaluation.config import EvaluationConfig
     from scenes.config import ScenesConfig
+    from workers.planner import PlannerSettings
 
     plain = plain_config(cfg)
-    config = EvaluationConfig.from_cfg(plain)
+    config = EvaluationConfig.from_cfg(plain, planners=PlannerSettings.from_cfg)
     scenes_config = ScenesConfig.from_cfg(plain)
     check_scene_files(scenes_config)
     run_dir = run_dir_of(cfg)

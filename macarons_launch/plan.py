@@ -36,8 +36,8 @@ class SystemPlan:
 def checked_initial_weights(given: str, models, preset: str | None) -> Path:
     """The absolute path of learner.initial_weights (as given, else relative to the repository),
     refused before Ray starts when it is missing or does not fit the configured models."""
-    from workers.networks import Networks
-    from workers.weights_file import WeightsFileError
+    from models.networks import Networks
+    from models.weights_file import WeightsFileError
 
     path = Path(given).expanduser()
     if not path.is_absolute() and not path.exists():
@@ -53,6 +53,7 @@ def checked_initial_weights(given: str, models, preset: str | None) -> Path:
 
 def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     """Every room's config from the plain dict; raises ConfigError naming the key."""
+    from evaluation.explorer_log import ExplorerGroundTruth
     from learner.config import BudgetConfig, LearnerConfig
     from learner.replay import replay_settings
     from learner.service import LearnerSpec
@@ -83,6 +84,8 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                             learner_config.replay.frozen, ray_section.get("explorer_threads"),
                             ray_section.get("learner_threads"))
     coverage, diagnostics = _ground_truth(plain, train, task, seed)
+    ground_truth = None if coverage is None and diagnostics is None else ExplorerGroundTruth(
+        coverage, diagnostics, seed, explorer.steps, explorer.sensor_range)
     url = memory.url or str(run_dir / "memory.zarr")
     fault = plain.get("fault")
     if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
@@ -96,8 +99,8 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                                threads=threads["learner"])
     explorer_spec = ExplorerSpec(explorer=explorer, models=models, memory=memory, scenes=scenes,
                                  memory_url=url, run_dir=str(run_dir), workers=max(workers, 1), seed=seed,
-                                 coverage=coverage, fault=fault, threads=threads["explorer"],
-                                 profile_dir=ray_section.get("profile_dir"), diagnostics=diagnostics)
+                                 ground_truth=ground_truth, fault=fault, threads=threads["explorer"],
+                                 profile_dir=ray_section.get("profile_dir"))
     return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
                       ray_log_to_console=ray_section.get("log_to_console", False),
