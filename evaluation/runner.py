@@ -89,70 +89,89 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
     tracker = CoverageTracker(points.points, scene.K, lengths, config.coverage.variant,
                               points.outward)
     policy.reset(scene.box, seed)
-    grants_truth = policy.uses_ground_truth
     diagnostics = None
     if policy.name in LEARNED_POLICIES and config.diagnostics_every > 0:
         diagnostics = TrajectoryDiagnostics(scene, tracker, config.diagnostics_every, config.steps,
                                             depth_range=config.coverage.sensor_range)
-
-    def shown(frames):
-        if not policy.needs_frames:
-            return ()
-        return tuple(frames) if grants_truth else tuple(_without_depth(f) for f in frames)
-
+    flying = _Flying(scene, policy, tracker, diagnostics, config)
     pose = int(start_pose)
     frame = scene.render_pose(pose)
-    poses_flown = [frame.world_T_cam]
-    is_pose = [True]
-    frame_step = [0]
+    flying.add(frame.world_T_cam, True, 0)
     visited = [pose]
     coverage = [tracker.add(frame.depth, frame.world_T_cam)]
     recent = (frame,)
     for step in range(1, config.steps + 1):
-        candidates = np.asarray(scene.neighbours(pose), dtype=np.int64)
-        if len(candidates) == 0:
-            target = pose
-            flight = np.repeat(frame.world_T_cam[None], config.frames_per_step, axis=0)
-        else:
-            observation = Observation(
-                step=step - 1, pose_index=pose, visited=tuple(visited), frames=shown(recent),
-                candidate_world_T_cam=scene.pose_grid.world_T_cam(candidates),
-                K=scene.K, height=scene.height, width=scene.width, box=scene.box,
-                scene=scene if grants_truth else None,
-                ground_truth=tracker if grants_truth else None)
-            target = int(policy.choose(observation, candidates))
-            if target not in candidates:
-                raise RuntimeError(f"policy {policy.name!r} chose pose {target}, "
-                                   f"not one of the candidates {candidates.tolist()}")
-            if diagnostics is not None:
-                _diagnose(diagnostics, policy.reconstruction.last_decision, recent, candidates,
-                          observation, step - 1)
-            flight = scene.fly(pose, target, config.frames_per_step)
-        captured = []
-        for number, world_T_cam in enumerate(flight):
-            last = number == len(flight) - 1
-            if last:
-                frame = scene.render_pose(target)
-                captured.append(frame)
-            elif policy.needs_frames:
-                captured.append(scene.render(world_T_cam))
-            poses_flown.append(frame.world_T_cam if last else np.asarray(world_T_cam))
-            is_pose.append(last)
-            frame_step.append(step)
+        target, flight = flying.decide(step, pose, visited, recent, frame)
+        frame, recent = flying.capture(flight, target, step)
         pose = target
         visited.append(pose)
         coverage.append(tracker.add(frame.depth, frame.world_T_cam))
-        recent = tuple(captured)
         if on_step is not None:
             on_step()
     curve = np.asarray(coverage)
     return Trajectory(
         scene_name=scene.name, policy=policy.name, start_number=start_number,
         start_pose=int(start_pose), seed=seed,
-        frame_world_T_cam=np.asarray(poses_flown), frame_is_pose=np.asarray(is_pose),
-        frame_step=np.asarray(frame_step), pose_indices=np.asarray(visited, dtype=np.int64),
+        frame_world_T_cam=np.asarray(flying.world_T_cam), frame_is_pose=np.asarray(flying.is_pose),
+        frame_step=np.asarray(flying.frame_step), pose_indices=np.asarray(visited, dtype=np.int64),
         coverage=curve, auc=auc(curve), seconds=time.perf_counter() - began,
         diagnostics=None if diagnostics is None else diagnostics.summary())
+
+
+class _Flying:
+    """One trajectory's decisions and flights (run_trajectory), and every frame flown:
+    world_T_cam, is_pose and frame_step per frame, in flight order."""
+
+    def __init__(self, scene, policy: Policy, tracker: CoverageTracker,
+                 diagnostics: TrajectoryDiagnostics | None, config: EvaluationConfig):
+        self.scene, self.policy, self.tracker = scene, policy, tracker
+        self.diagnostics, self.config = diagnostics, config
+        self.grants_truth = policy.uses_ground_truth
+        self.world_T_cam, self.is_pose, self.frame_step = [], [], []
+
+    def add(self, world_T_cam: np.ndarray, is_pose: bool, step: int) -> None:
+        self.world_T_cam.append(world_T_cam)
+        self.is_pose.append(is_pose)
+        self.frame_step.append(step)
+
+    def shown(self, frames) -> tuple:
+        if not self.policy.needs_frames:
+            return ()
+        return tuple(frames) if self.grants_truth else tuple(_without_depth(f) for f in frames)
+
+    def decide(self, step: int, pose: int, visited: list, recent: tuple, frame: Frame):
+        """(target pose, flight (n, 4, 4)) of NBV step `step` (1-based) from `pose`."""
+        scene, policy = self.scene, self.policy
+        candidates = np.asarray(scene.neighbours(pose), dtype=np.int64)
+        if len(candidates) == 0:
+            return pose, np.repeat(frame.world_T_cam[None], self.config.frames_per_step, axis=0)
+        observation = Observation(
+            step=step - 1, pose_index=pose, visited=tuple(visited), frames=self.shown(recent),
+            candidate_world_T_cam=scene.pose_grid.world_T_cam(candidates),
+            K=scene.K, height=scene.height, width=scene.width, box=scene.box,
+            scene=scene if self.grants_truth else None,
+            ground_truth=self.tracker if self.grants_truth else None)
+        target = int(policy.choose(observation, candidates))
+        if target not in candidates:
+            raise RuntimeError(f"policy {policy.name!r} chose pose {target}, "
+                               f"not one of the candidates {candidates.tolist()}")
+        if self.diagnostics is not None:
+            _diagnose(self.diagnostics, policy.reconstruction.last_decision, recent, candidates,
+                      observation, step - 1)
+        return target, scene.fly(pose, target, self.config.frames_per_step)
+
+    def capture(self, flight: np.ndarray, target: int, step: int) -> tuple[Frame, tuple]:
+        """Fly `flight` to `target`: (the pose frame, the frames the policy is shown next)."""
+        captured = []
+        for number, world_T_cam in enumerate(flight):
+            last = number == len(flight) - 1
+            if last:
+                frame = self.scene.render_pose(target)
+                captured.append(frame)
+            elif self.policy.needs_frames:
+                captured.append(self.scene.render(world_T_cam))
+            self.add(frame.world_T_cam if last else np.asarray(world_T_cam), last, step)
+        return frame, tuple(captured)
 
 
 def _diagnose(diagnostics: TrajectoryDiagnostics, decision, frames, candidates: np.ndarray,
