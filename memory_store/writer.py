@@ -192,6 +192,28 @@ class MemoryWriter:
             )
         if step >= self.settings.steps_per_trajectory:
             raise WriterStateError(f"trajectory {self._trajectory} already has all {step} steps")
+        frames, rows, appends, added = self._conformed(record, step)
+        weights_version = int(record.weights_version)
+        planned = self._planned(step, frames, rows, appends, added)
+        self._ends = self._ends + added
+        step_row = np.concatenate([
+            np.array([self.explorer_id, self._trajectory, step, weights_version], dtype=np.int64), self._ends,
+        ])
+        planned.append((layout.STEPS, step, step_row))
+        self._table[self._slot, layout.COMMITTED] = step + 1
+        self._table[-1, layout.TOTAL_STEPS] += 1
+        committed = self._table.copy()
+
+        def store_it():
+            _write_all([(self._arrays[name], selection, data) for name, selection, data in planned])
+            # The commit marker goes last: a reader that sees committed = step + 1 finds all of the above.
+            self._write_table(committed)
+
+        self._submit(store_it)
+
+    def _conformed(self, record: StepRecord, step: int):
+        """(frames, rows, appends, rows added per append group) of `record`, checked against the
+        schema and conformed to its dtypes and shapes; raises RecordError before anything is written."""
         n = self.settings.frames_per_step
         schema = self.schema
         _check_names(record.frames, schema.of_kind("frame"), f"step {step} frames")
@@ -217,8 +239,13 @@ class MemoryWriter:
             for s in members:
                 appends[s.name] = _conform(s, record.append[s.name], (k, *s.row_shape), "append rows of")
             added[g] = k
-        weights_version = int(record.weights_version)
+        return frames, rows, appends, added
 
+    def _planned(self, step: int, frames: dict, rows: dict, appends: dict, added: np.ndarray) -> list:
+        """(array name, selection, data) of every write of the step but its step-table row; the
+        append groups' rows go after their current ends (self._ends, not yet advanced)."""
+        n = self.settings.frames_per_step
+        schema = self.schema
         rows_of_frames = layout.frame_rows(self.settings, step * n + 1, (step + 1) * n + 1)
         planned = [(name, rows_of_frames, data) for name, data in frames.items()]
         planned += [(name, step, data) for name, data in rows.items() if not schema[name].pack]
@@ -235,21 +262,7 @@ class MemoryWriter:
             if k:
                 planned.append((layout.pack_name(pack), *self._whole_chunks(
                     layout.pack_name(pack), int(self._ends[g]), layout.pack_rows(schema, pack, appends, (k,)))))
-        self._ends = self._ends + added
-        step_row = np.concatenate([
-            np.array([self.explorer_id, self._trajectory, step, weights_version], dtype=np.int64), self._ends,
-        ])
-        planned.append((layout.STEPS, step, step_row))
-        self._table[self._slot, layout.COMMITTED] = step + 1
-        self._table[-1, layout.TOTAL_STEPS] += 1
-        committed = self._table.copy()
-
-        def store_it():
-            _write_all([(self._arrays[name], selection, data) for name, selection, data in planned])
-            # The commit marker goes last: a reader that sees committed = step + 1 finds all of the above.
-            self._write_table(committed)
-
-        self._submit(store_it)
+        return planned
 
     def end_trajectory(self) -> None:
         """Mark the open trajectory complete; the slot stays readable until the ring reuses it."""
