@@ -127,22 +127,7 @@ class SceneConfig:
         reject_unknown(d, ("name", "family", "seed", "path") + SETTING_KEYS, key)
         merged = dict(defaults or {})
         merged.update({k: v for k, v in d.items() if k in SETTING_KEYS})
-        if ("family" in d) == ("path" in d):
-            raise ConfigError(key, "an entry needs exactly one of 'family' (procedural) or 'path' (file)")
-        if "family" in d:
-            family = d["family"]
-            if family not in FAMILIES:
-                raise ConfigError(f"{key}.family", f"unknown scene family {family!r} (known: {', '.join(FAMILIES)})")
-            seed = _int(d.get("seed", 0), f"{key}.seed", 0)
-            source, path, name = "procedural", None, d.get("name") or f"{family}_{seed}"
-        else:
-            if not isinstance(d["path"], str) or not d["path"]:
-                raise ConfigError(f"{key}.path", f"expected a file path, got {d['path']!r}")
-            resolved = Path(d["path"]).expanduser()
-            if not resolved.is_absolute():
-                resolved = (root / resolved).resolve()
-            family, seed, source, path = None, 0, "file", str(resolved)
-            name = d.get("name") or resolved.stem
+        family, seed, source, path, name = _source(d, key, root)
         s = lambda k: f"{key}.{k}" if k in d else f"scene.settings.{k}"  # noqa: E731
         default = cls(name="", source="file")
         get = lambda k: merged.get(k, getattr(default, k))  # noqa: E731
@@ -153,12 +138,7 @@ class SceneConfig:
             raise ConfigError(s("up_axis"), "procedural scenes are built z-up; leave it 'auto' or 'z'")
         box = get("box")
         if box is not None:
-            box = tuple(_float(v, s("box")) for v in _sequence(box, s("box")))
-            if len(box) != 6:
-                raise ConfigError(s("box"),
-                                  f"expected [min x, min y, min z, max x, max y, max z], got {len(box)} numbers")
-            if any(box[i + 3] <= box[i] for i in range(3)):
-                raise ConfigError(s("box"), f"maximum must exceed minimum on every axis, got {box}")
+            box = _box(box, s("box"))
         elevations = tuple(_float(v, s("elevations_deg"), -89.0, 89.0)
                            for v in _sequence(get("elevations_deg"), s("elevations_deg")))
         if not elevations or list(elevations) != sorted(set(elevations)):
@@ -184,6 +164,33 @@ class SceneConfig:
 
     def with_overrides(self, **changes) -> "SceneConfig":
         return replace(self, **changes)
+
+
+def _source(d: dict, key: str, root: Path) -> tuple:
+    """(family, seed, source, path, name) of a scene entry: procedural (family + seed) or a file."""
+    if ("family" in d) == ("path" in d):
+        raise ConfigError(key, "an entry needs exactly one of 'family' (procedural) or 'path' (file)")
+    if "family" in d:
+        family = d["family"]
+        if family not in FAMILIES:
+            raise ConfigError(f"{key}.family", f"unknown scene family {family!r} (known: {', '.join(FAMILIES)})")
+        seed = _int(d.get("seed", 0), f"{key}.seed", 0)
+        return family, seed, "procedural", None, d.get("name") or f"{family}_{seed}"
+    if not isinstance(d["path"], str) or not d["path"]:
+        raise ConfigError(f"{key}.path", f"expected a file path, got {d['path']!r}")
+    resolved = Path(d["path"]).expanduser()
+    if not resolved.is_absolute():
+        resolved = (root / resolved).resolve()
+    return None, 0, "file", str(resolved), d.get("name") or resolved.stem
+
+
+def _box(value, key: str) -> tuple:
+    box = tuple(_float(v, key) for v in _sequence(value, key))
+    if len(box) != 6:
+        raise ConfigError(key, f"expected [min x, min y, min z, max x, max y, max z], got {len(box)} numbers")
+    if any(box[i + 3] <= box[i] for i in range(3)):
+        raise ConfigError(key, f"maximum must exceed minimum on every axis, got {box}")
+    return box
 
 
 def _sequence(value, key: str) -> list:
