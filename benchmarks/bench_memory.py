@@ -4,8 +4,11 @@ trajectory, ms per sampled batch.
     python benchmarks/bench_memory.py                     # paper preset write/bytes, cpu preset sampling
     python benchmarks/bench_memory.py --steps 30 --repeats 3
 
-Content is one trajectory flown through a scene with the explorer's own pure parts, so
-every array compresses like the real thing:
+Content is one trajectory flown through a scene by the explorer's own loop
+(workers.explorer.Explorer: its phases perceive, decide, fly, supervise and record, down to
+build_step_record, the explorer's record byte for byte), with the substitutions below put in
+through its seams (BenchExplorer: depth_source, occupancy, choose), so every array compresses
+like the real thing:
 - scene, camera, explorer and models settings from conf/preset/<preset>.yaml (paper:
   456x256, n = 4 frames per step, 100k proxies, 4096 occupancy queries, 7 x 14 history
   bins) on the procedural castle; RGB rendered by the scenes renderer;
@@ -13,15 +16,15 @@ every array compresses like the real thing:
   smooth 3 % error field and 0.2 % pixel noise, sky at d_max (the network's far planes,
   discarded as unusable like NetworkDepth does), fed to Reconstruction.perceive /
   integrate / refill (edge-filtered back-projection into S_t, carving counts, camera
-  histories, S'_t), workers.explorer.supervised_queries and build_step_record (the
-  explorer's record, byte for byte what it would write);
+  histories, S'_t) and the explorer's supervised queries;
 - occupancy: running the occupancy network on 100k proxies per step is too slow on this
   CPU, so a stand-in field is derived from the carving state at the step's start (carved
   empty 0.03, carved occupied 0.9, never seen 0.5) plus a smooth spatial wave (+-0.1) and
   per-proxy noise (0.01), a continuous float16 field like a network's;
 - planning: the coverage network is replaced by counting, per candidate pose (valid
   neighbours, unvisited first), the proxies in its frustum whose stand-in occupancy is
-  above the threshold and that were never seen (the quantity the network predicts).
+  above the threshold and that were never seen (the quantity the network predicts);
+- weights version: step // 10 (as if the learner sent new weights every 10 steps).
 numpy.save writes the same arrays (one .npy per array per step) to the same disk.
 """
 
@@ -45,17 +48,15 @@ from scipy.ndimage import gaussian_filter
 from learner.replay import sampling_kinds
 from memory_store import MemorySampler, MemoryStore, MemoryWriter, TrajectoryMeta, layout
 from models.config import ModelsConfig
-from scenes.camera import project, up_vector
+from scenes.camera import project
 from scenes.config import ScenesConfig
 from scenes.scene import load_scenes
 from workers.config import ExplorerConfig
 from workers.depth_source import DepthSource
-from workers.explorer import build_step_record, supervised_queries
-from workers.margins import carving_margin
-from workers.reconstruction import Reconstruction, unvisited_first
+from workers.explorer import Cursor, Explorer
+from workers.reconstruction import Reconstruction
 from macarons_contracts.step_record import (SHIPPED_CODECS, MemoryCodecs, StepRecord, Trajectory0, _blosc, blosc_codecs,
                                             explorer_schema, macarons_store_settings)
-from workers.step_record import StoredSurfaceOrder
 from memory_store.schema import Codec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -120,56 +121,46 @@ def fly(preset_name: str, steps: int, seed: int = 0, cache: str | None = None):
         return out
     config, models, scene = _settings(preset_name, steps)
     began = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    recon = Reconstruction(scene.box, scene.K, scene.height, scene.width, config, models, None,
-                           NetworkLikeDepth(models.depth.d_max, seed), seed=seed)
-    pose = int(scene.start_poses[0])
-    origin = int(rng.choice(scene.neighbours(pose)))
-    for world_T_cam in scene.fly(origin, pose, config.initial_frames + 1)[:-1]:
-        recon.perceive(scene.render(world_T_cam))
-    first = recon.perceive(scene.render_pose(pose))
-    recon.integrate([first])
-    recon.refill(everything=True)
-    start = Trajectory0(
-        proxy_xyz=recon.proxies.points.astype(np.float32), box=np.stack([scene.box.minimum, scene.box.maximum]),
-        scale=np.array([recon.scale]), K=np.asarray(scene.K, dtype=np.float64),
-        up=up_vector(scene.up_axis).astype(np.float32), rgb=first.rgb, depth=first.depth.astype(np.float16),
-        world_T_cam=first.world_T_cam.astype(np.float32))
-    threshold = models.coverage.occupancy_threshold
-    records, visited, current = [], [pose], first.world_T_cam
-    surface_order = StoredSurfaceOrder(recon.box_minimum, recon.box_maximum, recon.surface.capacity)
-    written_surface = written_filtered = 0
-    for step in range(steps):
-        inputs_surface, inputs_filtered = recon.surface.count, len(recon.surface.filtered_rows)
-        history = recon.proxies.packed_history()
-        occupancy = stand_in_occupancy(recon, config.carving_threshold, rng)
-        _, known = recon.proxies.pseudo_occupancy(config.carving_threshold)
-        wanted = np.flatnonzero((occupancy > threshold) & ~known)
-        pool = unvisited_first(np.asarray(scene.neighbours(pose), dtype=np.int64), visited)
+    result = BenchExplorer(config, models, seed).run(scene, int(scene.start_poses[0]), seed)
+    return result.start, list(result.records), config, models, scene, time.perf_counter() - began
+
+
+class BenchExplorer(Explorer):
+    """The explorer's loop with the module doc's substitutions: network-like depth, the stand-in
+    occupancy and the counting planner; no networks and no memory writer; random numbers from
+    np.random.default_rng(seed); the weights version steps every 10 NBV steps (set in on_step,
+    where a distributed explorer takes new weights)."""
+
+    def __init__(self, config: ExplorerConfig, models: ModelsConfig, seed: int):
+        super().__init__(config, models, networks=None, on_step=self._next_version)
+        self.seed = int(seed)
+
+    def trajectory_rng(self, seed: int) -> np.random.Generator:
+        return np.random.default_rng(seed)
+
+    def depth_source(self) -> DepthSource:
+        return NetworkLikeDepth(self.models.depth.d_max, self.seed)
+
+    def occupancy(self, cursor: Cursor):
+        return stand_in_occupancy(cursor.recon, self.config.carving_threshold, cursor.rng), None
+
+    def choose(self, cursor: Cursor, pool: np.ndarray) -> int:
+        """The candidate whose frustum holds the most never-seen proxies above the threshold."""
+        recon, occupancy = cursor.recon, cursor.step.occupancy
+        _, known = recon.proxies.pseudo_occupancy(self.config.carving_threshold)
+        wanted = recon.proxies.points[np.flatnonzero((occupancy > self.models.coverage.occupancy_threshold) & ~known)]
+        height, width = cursor.scene.height, cursor.scene.width
         scores = []
         for candidate in pool:
-            world_T_cam = scene.pose_grid.world_T_cam(int(candidate))
+            world_T_cam = cursor.scene.pose_grid.world_T_cam(int(candidate))
             world_T_cam[:3, 3] /= recon.scale
-            uv, z = project(recon.proxies.points[wanted], world_T_cam, recon.K)
-            scores.append(int(np.sum((z > 0) & (z <= config.sensor_range) & (uv[:, 0] >= 0) & (uv[:, 0] <= scene.width)
-                                     & (uv[:, 1] >= 0) & (uv[:, 1] <= scene.height))))
-        target = int(pool[int(np.argmax(scores))]) if len(pool) else pose
-        flight = scene.fly(pose, target, config.frames_per_step)
-        frames = [scene.render(w) for w in flight[:-1]] + [scene.render_pose(target)]
-        perceived = [recon.perceive(f) for f in frames]
-        recon.integrate(perceived)
-        margin = carving_margin(config.margin, step, config.steps, recon.box_longest_side)
-        query_index = supervised_queries(recon, recon.surface.points[inputs_surface:recon.surface.count], margin,
-                                         config.carving_threshold, config.occupancy_queries, rng)
-        occupied, known = recon.proxies.pseudo_occupancy(config.carving_threshold)
-        recon.refill(everything=(step + 1) % config.refill_every == 0)
-        records.append(build_step_record(recon, 0, 0, step, step // 10, perceived, current, pose, target, margin,
-                                         inputs_surface, inputs_filtered, occupancy, history, query_index,
-                                         occupied, known, written_surface, written_filtered, surface_order))
-        written_surface, written_filtered = recon.surface.count, len(recon.surface.filtered_rows)
-        pose, current = target, perceived[-1].world_T_cam
-        visited.append(pose)
-    return start, records, config, models, scene, time.perf_counter() - began
+            uv, z = project(wanted, world_T_cam, recon.K)
+            scores.append(int(np.sum((z > 0) & (z <= self.config.sensor_range) & (uv[:, 0] >= 0) & (uv[:, 0] <= width)
+                                     & (uv[:, 1] >= 0) & (uv[:, 1] <= height))))
+        return int(pool[int(np.argmax(scores))])
+
+    def _next_version(self, record: StepRecord) -> None:
+        self.weights_version = (record.step + 1) // 10
 
 
 def write_flown(path: Path, start: Trajectory0, records: list, seconds: float) -> None:
