@@ -26,13 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from hydra import compose, initialize_config_dir  # noqa: E402
 
-
-def without_timings(value):
-    if isinstance(value, dict):
-        return {k: without_timings(v) for k, v in value.items() if "seconds" not in k}
-    if isinstance(value, list):
-        return [without_timings(v) for v in value]
-    return value
+from evaluation.reports import without_timings  # noqa: E402
 
 
 def same_outputs(one: Path, two: Path) -> tuple[bool, int]:

@@ -371,3 +371,13 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
     summary_path = run_dir / "coverage_summary.png"
     plot_summary(summary_path, trajectories, config.policies)
     return {"results": results_path, "table": table_path, "curves": curve_paths, "summary": summary_path}
+
+
+def without_timings(value):
+    """A results.json or trajectory-file document without its timings (every key naming
+    seconds): what two evaluations of the same seeds share, whatever their number of workers."""
+    if isinstance(value, dict):
+        return {k: without_timings(v) for k, v in value.items() if "seconds" not in k}
+    if isinstance(value, list):
+        return [without_timings(v) for v in value]
+    return value

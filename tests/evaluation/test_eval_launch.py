@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from evaluation.recompute import read_record, recompute_coverage
+from evaluation.reports import without_timings
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENE = "scene.procedural=[{family:castle,seed:0}]"
@@ -92,14 +93,6 @@ def test_backprojection_variant_end_to_end_and_recomputed(tmp_path):
     assert np.max(np.abs(recomputed - np.asarray(record["coverage"]))) < 0.04
 
 
-def _without_timings(value):
-    if isinstance(value, dict):
-        return {k: _without_timings(v) for k, v in value.items() if "seconds" not in k}
-    if isinstance(value, list):
-        return [_without_timings(v) for v in value]
-    return value
-
-
 def test_two_workers_give_the_results_and_files_of_one(tmp_path):
     """task=evaluate workers=2 spreads the trajectories over two Ray actors; results.json and
     every trajectory file equal those of workers=1 but for timings."""
@@ -116,11 +109,11 @@ def test_two_workers_give_the_results_and_files_of_one(tmp_path):
             # Not a terminal: a plain line per finished trajectory (2 scenes x 2 starts x 3 policies).
             assert done.stdout.count("] trajectory ") == 12
     one, two = (json.loads((runs[w] / "results.json").read_text()) for w in (1, 2))
-    assert _without_timings(one["scenes"]) == _without_timings(two["scenes"])
-    assert _without_timings(one["trajectories"]) == _without_timings(two["trajectories"])
+    assert without_timings(one["scenes"]) == without_timings(two["scenes"])
+    assert without_timings(one["trajectories"]) == without_timings(two["trajectories"])
     files = sorted(p.name for p in (runs[1] / "trajectories").glob("*.json"))
     assert len(files) == 12 and files == sorted(p.name for p in (runs[2] / "trajectories").glob("*.json"))
     for name in files:
         a, b = (json.loads((runs[w] / "trajectories" / name).read_text()) for w in (1, 2))
-        assert _without_timings(a) == _without_timings(b), name
+        assert without_timings(a) == without_timings(b), name
     assert (runs[2] / "coverage_summary.png").is_file() and (runs[2] / "logs" / "ray.log").is_file()
