@@ -10,8 +10,9 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from macarons_config.errors import ConfigError, reject_unknown, section_mapping
+from models.config import NETWORK_NAMES
 
-NETWORKS = ("depth", "occupancy", "coverage")
+NETWORKS = NETWORK_NAMES
 
 
 def _int(d: Mapping, key: str, section: str, default, minimum: int) -> int:

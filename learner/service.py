@@ -14,6 +14,7 @@ from pathlib import Path
 
 import torch
 
+from learner.checkpoint import LATEST
 from learner.config import NETWORKS, LearnerConfig
 from learner.learner import Learner, UpdateResult
 from learner.replay import ReplaySettings, sampling_kinds
@@ -149,7 +150,7 @@ class LearnerService:
                                checkpoint_dir=self.checkpoint_dir, on_update=self._logged)
         self.restored = self.learner.latest_checkpoint() is not None
         if self.restored:
-            self.learner.restore(self.checkpoint_dir / "latest.pt")
+            self.learner.restore(self.checkpoint_dir / LATEST)
         else:
             if spec.config.initial_weights is not None:
                 # Weights that were initialised (or trained) already: no cube initialisation.

@@ -50,7 +50,9 @@ def _checks(plan: SystemPlan, task: str) -> tuple[dict | None, Path, bool]:
         open_memory(plan, task, write=False)
     except MemoryStoreError as error:
         raise ConfigError("memory.url", str(error)) from error
-    checkpoint = plan.run_dir / "checkpoints" / "latest.pt"
+    from learner.checkpoint import LATEST
+
+    checkpoint = plan.run_dir / "checkpoints" / LATEST
     state = None
     if checkpoint.exists():
         from learner.checkpoint import CheckpointError, load_checkpoint

@@ -13,6 +13,9 @@ from typing import Any, Mapping
 
 from macarons_config.errors import ConfigError
 
+# The three networks, in the order every weights file, checkpoint and update count lists them.
+NETWORK_NAMES = ("depth", "occupancy", "coverage")
+
 
 def _build(cls, d: Mapping[str, Any] | None, prefix: str):
     """Instantiate a config dataclass from a dict, rejecting unknown keys."""

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import torch
 
-from .config import ModelsConfig
+from .config import NETWORK_NAMES, ModelsConfig
 from .coverage_net import CoverageNet
 from .depth_net import DepthNet
 from .occupancy_net import OccupancyNet
 
-NAMES = ("depth", "occupancy", "coverage")
+NAMES = NETWORK_NAMES
 
 
 @dataclass

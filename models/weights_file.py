@@ -22,8 +22,10 @@ from typing import Any, Mapping
 
 import torch
 
+from models.config import NETWORK_NAMES
+
 FORMAT = "macarons-weights/1"
-NAMES = ("depth", "occupancy", "coverage")
+NAMES = NETWORK_NAMES
 # What may live in the repository (the limit); decimal megabytes, the stricter reading.
 MAX_BYTES = 10_000_000
 

@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 
 from macarons_contracts.step_record import StepRecord, Trajectory0
 from memory_store.records import TrajectoryMeta
-from models.config import ModelsConfig
+from models.config import NETWORK_NAMES, ModelsConfig
 from models.networks import Networks
 from scenes.camera import up_vector
 from workers.config import ExplorerConfig
@@ -163,7 +163,7 @@ class Explorer:
         """New weights (depth, occupancy, coverage state dicts) from the learner; they apply
         from the next NBV step (when called from on_step) or the next run(), whose records
         carry `version` as weights_version."""
-        for name in ("depth", "occupancy", "coverage"):
+        for name in NETWORK_NAMES:
             getattr(self.networks, name).load_state_dict(state_dicts[name])
         self.networks.eval()
         self.weights_version = int(version)
