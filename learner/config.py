@@ -137,6 +137,10 @@ class LearnerConfig:
       `perfect_depth` the explorers perceive the renderer's depth, so the depth network has
       nothing to learn for them: replay.depth is forced to 0 (it keeps its initial weights),
       and the run's updates go to occupancy and coverage only.
+    coverage_distant_steps: K, the coverage replay adds the pose frames of steps t - K .. t + K of
+      the item's trajectory as distant cameras with gains recounted against S_t
+      (learner.distant_cameras); 0: the step's own cameras only (the paper's main setup). K > 0
+      needs `explorer.coverage_proxies: all`.
     initial_weights: a weights file (models/weights_file.py) or learner checkpoint the three
       networks start from instead of a fresh initialisation; None: fresh networks and the cube
       initialisation. A run that resumes from its own checkpoint ignores it. This is how the
@@ -156,6 +160,7 @@ class LearnerConfig:
     wait_s: float = 0.05
     track: str = "rgb"
     initial_weights: str | None = None
+    coverage_distant_steps: int = 0
 
     @classmethod
     def from_dict(cls, d, replay=None, track=None) -> "LearnerConfig":
@@ -168,7 +173,8 @@ class LearnerConfig:
             replay = ReplayConfig(depth=0, occupancy=replay.occupancy, coverage=replay.coverage)
         d = section_mapping(d, section)
         reject_unknown(d, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
-                     "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights"), section)
+                     "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights",
+                     "coverage_distant_steps"), section)
         initial = d.get("initial_weights")
         if initial is not None and (not isinstance(initial, str) or not initial.strip()):
             raise ConfigError("learner.initial_weights", f"must be a path to a weights file or null, got {initial!r}")
@@ -185,7 +191,8 @@ class LearnerConfig:
                    augmentation=AugmentationConfig.from_dict(d.get("augmentation")),
                    initialisation=InitialisationConfig.from_dict(d.get("initialisation")),
                    wait_s=_float(d, "wait_s", section, 0.05, 0, open_low=True), track=track,
-                   initial_weights=initial)
+                   initial_weights=initial,
+                   coverage_distant_steps=_int(d, "coverage_distant_steps", section, 0, 0))
 
     @classmethod
     def from_cfg(cls, cfg: Any) -> "LearnerConfig":

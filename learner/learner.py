@@ -15,6 +15,7 @@ import torch
 
 from learner.checkpoint import LATEST, load_checkpoint, plain, save_checkpoint
 from learner.config import NETWORKS, LearnerConfig
+from learner.distant_cameras import with_distant_cameras
 from learner.initialisation import cube_histories, cube_scene
 from learner.rate_limiter import SamplesPerInsert
 from learner.replay import LOSSES, ReplaySettings, newest_occupancy_targets, with_arrays
@@ -131,6 +132,9 @@ class Learner:
         batch = self.sampler.sample(name, self.config.batch[name])
         if name == "occupancy":
             batch = with_arrays(batch, query_occupancy=newest_occupancy_targets(self.sampler.store, batch))
+        elif name == "coverage" and self.settings.distant_steps:
+            batch = with_distant_cameras(self.sampler.store, batch, self.settings.distant_steps,
+                                         self.settings.epsilon)
         loss = LOSSES[name](getattr(self.networks, name), batch, self.settings, self.generator)
         if loss is not None:
             self._step(name, loss)

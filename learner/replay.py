@@ -31,7 +31,10 @@ from scenes.camera import invert_rigid
 @dataclass(frozen=True)
 class ReplaySettings:
     """What replay needs besides the networks: image size, K (3, 3) (pixels),
-    depth sources m, sensor range (normalised), models config, augmentation (or None)."""
+    depth sources m, sensor range (normalised), models config, augmentation (or None);
+    distant_steps: K of the coverage replay's distant cameras (learner.distant_cameras; 0: the
+    step's own cameras only, as the paper's main setup), epsilon: the explorer's coverage-gain
+    cell (normalised), with which replay counts their gains."""
 
     height: int
     width: int
@@ -40,6 +43,8 @@ class ReplaySettings:
     sensor_range: float
     models: object
     augmentation: AugmentationConfig | None
+    distant_steps: int = 0
+    epsilon: float = 0.02
 
 
 def sampling_kinds(sources: int) -> dict[str, SamplingKind]:
@@ -171,8 +176,9 @@ def occupancy_replay_loss(net, batch: Batch, settings: ReplaySettings,
 
 def coverage_item_gains(net, batch: Batch, i: int, settings: ReplaySettings, generator: torch.Generator,
                         augment: SceneAugmentation = SceneAugmentation()) -> torch.Tensor:
-    """(n + 1,) predicted gains of item i's cameras (current camera first, then the n captured
-    frames), from its inputs as the explorer had them (optionally augmented)."""
+    """(n + 1 + D,) predicted gains of item i's cameras (current camera first, then the n captured
+    frames, then its D distant cameras when the batch has them: coverage_targets), from its
+    inputs as the explorer had them (optionally augmented)."""
     K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32))
     # The proxies the frustum sampler can draw (the explorer stored exactly those).
     index = np.asarray(batch.ragged["coverage_index"].item(i), dtype=np.int64)
@@ -180,6 +186,8 @@ def coverage_item_gains(net, batch: Batch, i: int, settings: ReplaySettings, gen
         batch.arrays["proxy_xyz"][i][index], batch.ragged["coverage_history"].item(i),
         batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
     cameras = np.asarray(batch.arrays["coverage_world_T_cam"][i], dtype=np.float64)
+    if "distant_world_T_cam" in batch.ragged:
+        cameras = np.concatenate([cameras, np.asarray(batch.ragged["distant_world_T_cam"].item(i), np.float64)])
     if augment.mirror:
         cameras = mirror_world_T_cam(cameras)
     view_T_cameras = torch.from_numpy((cam_T_world @ cameras).astype(np.float32))
@@ -201,7 +209,7 @@ def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings,
     informative ones."""
     losses = []
     for i in range(batch.size):
-        target = np.asarray(batch.arrays["coverage_target"][i], dtype=np.float32)
+        target = coverage_targets(batch, i)
         if not np.any(target > 0):
             continue
         augment = draw_scene_augmentation(settings, generator)
@@ -210,17 +218,27 @@ def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings,
     return torch.stack(losses).mean() if losses else None
 
 
+def coverage_targets(batch: Batch, i: int) -> np.ndarray:
+    """(n + 1 + D,) float32 pseudo-GT gains of item i's cameras in coverage_item_gains' order."""
+    target = np.asarray(batch.arrays["coverage_target"][i], dtype=np.float32)
+    if "distant_target" in batch.ragged:
+        target = np.concatenate([target, np.asarray(batch.ragged["distant_target"].item(i), np.float32)])
+    return target
+
+
 LOSSES = {"depth": depth_replay_loss, "occupancy": occupancy_replay_loss, "coverage": coverage_replay_loss}
 
 
-def replay_settings(explorer, models, camera, augmentation: AugmentationConfig | None) -> ReplaySettings:
+def replay_settings(explorer, models, camera, augmentation: AugmentationConfig | None,
+                    distant_steps: int = 0) -> ReplaySettings:
     """ReplaySettings from the explorer, models and camera configs (scenes.config.CameraConfig)."""
     from scenes.camera import intrinsics
 
     return ReplaySettings(height=camera.height, width=camera.width,
                           K=intrinsics(camera.height, camera.width, camera.fov_deg),
                           sources=models.depth.num_sources, sensor_range=explorer.sensor_range,
-                          models=models, augmentation=augmentation)
+                          models=models, augmentation=augmentation, distant_steps=int(distant_steps),
+                          epsilon=float(explorer.epsilon))
 
 
 def newest_occupancy_targets(store, batch: Batch) -> np.ndarray:

@@ -90,7 +90,12 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     fault = plain.get("fault")
     if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
         raise ConfigError("fault", f"must be null or {{explorer: i, after_steps: s}}, got {fault!r}")
-    settings = replay_settings(explorer, models, scenes.camera, learner_config.augmentation)
+    if learner_config.coverage_distant_steps and explorer.coverage_proxies != "all":
+        raise ConfigError("learner.coverage_distant_steps",
+                          f"{learner_config.coverage_distant_steps} needs explorer.coverage_proxies=all (the steps "
+                          f"must store every proxy a distant camera may draw), got {explorer.coverage_proxies!r}")
+    settings = replay_settings(explorer, models, scenes.camera, learner_config.augmentation,
+                               learner_config.coverage_distant_steps)
     if learner_config.initial_weights is not None:
         learner_config = replace(learner_config, initial_weights=str(
             checked_initial_weights(learner_config.initial_weights, models, plain.get("preset_name"))))

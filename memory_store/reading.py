@@ -60,10 +60,56 @@ def read_held_step_array(store: MemoryStore, explorer_id: int, slot: int, genera
     generation `generation`, or None when the slot was reused while reading: the generation is
     bumped before a new trajectory writes, so a value read while it stayed is that trajectory's
     (a seqlock). A damaged chunk raises DamagedStoreError."""
-    value = read_step_array(store, explorer_id, slot, name, step)
+    return _held(store, explorer_id, slot, generation, read_step_array(store, explorer_id, slot, name, step))
+
+
+def _held(store: MemoryStore, explorer_id: int, slot: int, generation: int, value):
+    """value while the slot still holds trajectory generation `generation`, else None."""
     if int(store.read_commit_table(explorer_id)[slot, layout.GENERATION]) != int(generation):
         return None
     return value
+
+
+def read_held_rows(store: MemoryStore, explorer_id: int, slot: int, generation: int, names: tuple[str, ...],
+                   step: int) -> dict[str, np.ndarray] | None:
+    """The rows of append arrays `names` as of committed step `step` (everything steps 0 .. step
+    appended, in stored order) of the trajectory of generation `generation`; None when the slot
+    was reused meanwhile (the seqlock of read_held_step_array). Packed members are unpacked."""
+    schema, prefix = store.schema, _prefix(explorer_id, slot)
+    steps_row = _read(store, f"{prefix}/{layout.STEPS}", step)
+    out: dict[str, np.ndarray] = {}
+    for name in names:
+        spec = schema[name]
+        if spec.kind != "append":
+            raise ValueError(f"read_held_rows reads arrays of kind 'append', {name!r} is {spec.kind!r}")
+        if name in out:
+            continue
+        rows = slice(0, int(steps_row[layout.append_end_column(schema, spec)]))
+        if spec.pack:
+            packed = _read(store, f"{prefix}/{layout.pack_name(spec.pack)}", rows)
+            out.update({m: v for m, v in layout.unpack_rows(schema, spec.pack, packed).items() if m in names})
+        else:
+            out[name] = _read(store, f"{prefix}/{name}", rows)
+    return _held(store, explorer_id, slot, generation, out)
+
+
+def read_held_frames(store: MemoryStore, explorer_id: int, slot: int, generation: int, name: str,
+                     frames: np.ndarray) -> np.ndarray | None:
+    """Frames `frames` (committed ones) of frame array `name`, (len(frames), *row_shape), of the
+    trajectory of generation `generation`; None when the slot was reused meanwhile."""
+    frames = np.asarray(frames, dtype=np.int64)
+    values = [read_frames(store, explorer_id, slot, name, int(f), int(f) + 1)[0] for f in frames]
+    spec = store.schema[name]
+    stacked = np.stack(values) if values else np.zeros((0, *spec.row_shape), dtype=spec.np_dtype)
+    return _held(store, explorer_id, slot, generation, stacked)
+
+
+def read_held_slot_array(store: MemoryStore, explorer_id: int, slot: int, generation: int,
+                         name: str) -> np.ndarray | None:
+    """Slot array `name` of the trajectory of generation `generation`; None once reused."""
+    if store.schema[name].kind != "slot":
+        raise ValueError(f"read_held_slot_array reads arrays of kind 'slot', {name!r} is not one")
+    return _held(store, explorer_id, slot, generation, _read(store, f"{_prefix(explorer_id, slot)}/{name}", ...))
 
 
 def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> StepRecord:

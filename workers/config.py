@@ -45,6 +45,15 @@ def _fraction(d: Mapping, key: str, default: float, low_open: bool = True, high:
     return value
 
 
+COVERAGE_PROXIES = ("frustums", "all")
+
+
+def _coverage_proxies(value: Any) -> str:
+    if value not in COVERAGE_PROXIES:
+        raise ConfigError(f"{_SECTION}.coverage_proxies", f"must be one of {list(COVERAGE_PROXIES)}, got {value!r}")
+    return str(value)
+
+
 @dataclass(frozen=True)
 class ExplorerConfig:
     """One explorer's trajectory loop.
@@ -71,6 +80,10 @@ class ExplorerConfig:
     occupancy_queries: at most this many supervised proxies stored per step.
     surface_capacity: rows of S_t a trajectory may store; 0: frames x pixels x fraction.
     seed: base seed of the explorer's draws (proxies, back-projection, coverage sampling).
+    coverage_proxies: which proxies a step stores for the coverage replay (with their occupancy
+      and history at the step's start): "frustums", those its own cameras may draw (the least
+      that replays the step exactly); "all", every proxy above the occupancy threshold, so that
+      replay may also score distant cameras of the trajectory (learner.coverage_distant_steps).
     margin: the carving margin schedule (`margin:` section).
     track: the training track (top-level `track` key, see TRACKS); `depth` is the depth
       source it implies for workers.explorer.Explorer.
@@ -93,6 +106,7 @@ class ExplorerConfig:
     occupancy_queries: int = 4096
     surface_capacity: int = 0
     seed: int = 0
+    coverage_proxies: str = "frustums"
     margin: MarginConfig = field(default_factory=MarginConfig)
     track: str = "rgb"
 
@@ -132,6 +146,7 @@ class ExplorerConfig:
             occupancy_queries=_int(d, "occupancy_queries", 4096, 1),
             surface_capacity=_int(d, "surface_capacity", 0, 0),
             seed=seed,
+            coverage_proxies=_coverage_proxies(d.get("coverage_proxies", "frustums")),
             margin=MarginConfig.from_dict(dict(margin or {})),
             track=parse_track(track),
         )

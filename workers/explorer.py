@@ -353,8 +353,10 @@ def build_step_record(recon: Reconstruction, ids: RecordIds, state: StepState,
     poses = np.stack([p.world_T_cam for p in state.perceived])
     coverage_cameras = np.concatenate([state.current[None], poses]).astype(np.float32)
     occupancy16 = np.asarray(state.occupancy, dtype=np.float16)
-    coverage_index = coverage_candidates(recon.proxies.points, occupancy16, coverage_cameras, recon.K, height, width,
-                                         cfg.sensor_range, recon.models.coverage.occupancy_threshold)
+    coverage_index = coverage_candidates(recon.proxies.points, occupancy16,
+                                         coverage_cameras if cfg.coverage_proxies == "frustums" else None,
+                                         recon.K, height, width, cfg.sensor_range,
+                                         recon.models.coverage.occupancy_threshold)
     return StepRecord(
         explorer_id=int(ids.explorer_id), trajectory=int(ids.trajectory), step=int(state.step),
         weights_version=int(ids.weights_version),

@@ -43,19 +43,23 @@ class StoredSurfaceOrder:
         return self.stored_row[np.asarray(rows, dtype=np.int64)]
 
 
-def coverage_candidates(points: np.ndarray, occupancy: np.ndarray, world_T_cams: np.ndarray, K: np.ndarray,
-                        height: int, width: int, max_depth: float, threshold: float) -> np.ndarray:
+def coverage_candidates(points: np.ndarray, occupancy: np.ndarray, world_T_cams: np.ndarray | None,
+                        K: np.ndarray, height: int, width: int, max_depth: float, threshold: float) -> np.ndarray:
     """(c,) int64 increasing: every proxy that models.coverage_sampling.sample_in_frustums could
     draw for the cameras world_T_cams (C, 4, 4) (normalised): inside one of their frusta within
     max_depth, with occupancy above threshold; a superset by one pixel and a relative 1e-4 of
     depth, so the float32 view-space arithmetic of replay (and its rigid augmentations) cannot
     reach a proxy left out. points (P, 3) normalised, occupancy (P,) as stored (float16).
     Never empty: with no candidate it keeps proxy 0, which then draws nothing (weight 0),
-    as with all P proxies."""
+    as with all P proxies. world_T_cams None: every proxy above the threshold, wherever it is
+    (explorer.coverage_proxies "all": replay may then score any camera)."""
     from scenes.camera import project
 
     points = np.asarray(points, dtype=np.float64)
     keep = np.asarray(occupancy, dtype=np.float32) >= np.float32(threshold) * np.float32(1 - 1e-3)
+    if world_T_cams is None:
+        chosen = np.flatnonzero(keep)
+        return chosen if len(chosen) else np.zeros(1, dtype=np.int64)
     seen = np.zeros(len(points), dtype=bool)
     index = np.flatnonzero(keep)
     for world_T_cam in np.asarray(world_T_cams, dtype=np.float64):

@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from models.surface_gain import in_box, new_surface, surface_gain
+
 
 def cell_grid_shape(extent: np.ndarray, cells: int) -> np.ndarray:
     """(3,) cells per axis, proportional to the box extent, about `cells` in total."""
@@ -38,13 +40,6 @@ def cell_index(points: np.ndarray, minimum: np.ndarray, extent: np.ndarray,
     ijk = np.floor((points - minimum) / extent * shape).astype(np.int64)
     ijk = np.clip(ijk, 0, shape - 1)
     return np.ravel_multi_index(ijk.T, tuple(shape))
-
-
-def voxel_keys(points: np.ndarray, origin: np.ndarray, size: float) -> np.ndarray:
-    """(N,) int64 key of the cube of side `size` holding each point (21 bits per axis)."""
-    ijk = np.floor((points - origin) / size).astype(np.int64) + (1 << 20)
-    ijk = np.clip(ijk, 0, (1 << 21) - 1)
-    return (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
 
 
 class SurfaceCloud:
@@ -78,25 +73,24 @@ class SurfaceCloud:
         return int(self.cell_counts.size)
 
     def in_box(self, points: np.ndarray) -> np.ndarray:
-        return np.all((points >= self.minimum) & (points <= self.maximum), axis=-1)
+        return in_box(points, self.minimum, self.maximum)
+
+    def _surface_tree(self) -> cKDTree | None:
+        if not self.count:
+            return None
+        if self._tree is None:
+            self._tree = cKDTree(self.points[:self.count])
+        return self._tree
 
     def new_points(self, points: np.ndarray) -> np.ndarray:
         """(M,) bool: in-box points (M, 3) farther than epsilon from every point of S_t."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        new = self.in_box(points)
-        if self.count and new.any():
-            if self._tree is None:
-                self._tree = cKDTree(self.points[:self.count])
-            distance, _ = self._tree.query(points[new], k=1, distance_upper_bound=self.epsilon)
-            new[np.flatnonzero(new)] = ~np.isfinite(distance)
-        return new
+        return new_surface(points, self._surface_tree(), self.minimum, self.maximum, self.epsilon)
 
     def coverage_gain(self, points: np.ndarray) -> int:
         """Pseudo-GT coverage gain of a frame whose back-projected points are (M, 3): its new
-        points counted at one per epsilon cell (a uniform density on the surface)."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        fresh = points[self.new_points(points)]
-        return int(np.unique(voxel_keys(fresh, self.minimum, self.epsilon)).size)
+        points counted at one per epsilon cell (a uniform density on the surface;
+        models.surface_gain, which replay shares)."""
+        return surface_gain(points, self._surface_tree(), self.minimum, self.maximum, self.epsilon)
 
     def add(self, points: np.ndarray, frame_index: int) -> tuple[int, int]:
         """Append points (M, 3) seen in frame `frame_index` to S_t; returns the new rows [a, b).

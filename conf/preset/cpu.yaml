@@ -113,6 +113,9 @@ explorer:
   occupancy_queries: 2048
   surface_capacity: 0
   seed: 0
+  # frustums: the proxies the step's own cameras may draw; all: every proxy above the occupancy
+  # threshold, which learner.coverage_distant_steps > 0 needs (learner/distant_cameras.py).
+  coverage_proxies: frustums
 
 # learner room: memory replay (counts per inserted step: the `replay:` group), AdamW with linear
 # warm-up per network, augmentation, the cube initialisation, weights versions and checkpoints.
@@ -129,3 +132,6 @@ learner:
   initialisation: {iterations: 50, cubes: 4, surface_points: 2000, proxies: 2000, cameras: 4, lr: 1.0e-3}
   # A weights file the networks start from instead (no cube initialisation); null: fresh.
   initial_weights: null
+  # Distant cameras in the coverage replay: the pose frames of steps t - K .. t + K of the item's
+  # trajectory, their gains recounted against S_t (learner/distant_cameras.py); 0: the paper's main setup.
+  coverage_distant_steps: 0

@@ -104,6 +104,9 @@ explorer:
   occupancy_queries: 4096
   surface_capacity: 0
   seed: 0
+  # frustums: the proxies the step's own cameras may draw; all: every proxy above the occupancy
+  # threshold, which learner.coverage_distant_steps > 0 needs (learner/distant_cameras.py).
+  coverage_proxies: frustums
 
 # learner room (REFERENCE): AdamW, depth lr 1e-4, occupancy/coverage 1e-4 (no pretraining),
 # 200 warm-up steps, depth batch 4 frames; replay counts per inserted step: the `replay:` group.
@@ -120,3 +123,6 @@ learner:
   initialisation: {iterations: 300, cubes: 4, surface_points: 10000, proxies: 10000, cameras: 8, lr: 1.0e-3}
   # A weights file the networks start from instead (no cube initialisation); null: fresh.
   initial_weights: null
+  # Distant cameras in the coverage replay: the pose frames of steps t - K .. t + K of the item's
+  # trajectory, their gains recounted against S_t (learner/distant_cameras.py); 0: the paper's main setup.
+  coverage_distant_steps: 0

@@ -1,0 +1,162 @@
+"""Distant cameras of the coverage replay (learner/distant_cameras.py): their gains are the
+explorer's own count, recounted against the replayed step's S_t, checked against the explorer's
+stored targets and against a brute-force count; their poses are the stored pose frames."""
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import cdist
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory, compose_tiny):
+    from macarons_contracts.step_record import explorer_schema, macarons_store_settings
+    from memory_store import MemoryStore, MemoryWriter
+    from models.config import ModelsConfig
+    from models.networks import Networks
+    from scenes.config import ScenesConfig
+    from scenes.scene import build_scene, scene_mesh_for
+    from workers.config import ExplorerConfig
+    from workers.explorer import Explorer
+
+    plain = compose_tiny("explorer.steps=6", "explorer.coverage_proxies=all")
+    scenes = ScenesConfig.from_cfg(plain)
+    first = scenes.scenes[0]
+    scene = build_scene(scene_mesh_for(first), first, scenes.camera, first.name)
+    explorer, models = ExplorerConfig.from_cfg(plain), ModelsConfig.from_cfg(plain)
+    url = str(tmp_path_factory.mktemp("distant") / "memory.zarr")
+    store = MemoryStore.create(url, explorer_schema(explorer, models, scene.height, scene.width),
+                               macarons_store_settings(explorer, scene.height, scene.width, 2))
+    with MemoryWriter(store, 0) as writer:
+        result = Explorer(explorer, models, Networks.fresh(models, seed=0), 0, writer,
+                          depth="ground_truth").run(scene, int(scene.start_poses[0]), seed=0)
+    return {"store": MemoryStore.open(url), "result": result, "explorer": explorer, "models": models}
+
+
+def _coverage_batch(store, step):
+    from learner.replay import sampling_kinds
+    from memory_store import MemorySampler
+
+    sampler = MemorySampler(store, sampling_kinds(2), seed=0)
+    try:
+        return sampler.read("coverage", 0, 0, step)
+    finally:
+        sampler.close()
+
+
+def _generation(store):
+    from memory_store import layout
+
+    return int(store.read_commit_table(0)[0, layout.GENERATION])
+
+
+def _slot_box(store):
+    from memory_store import read_held_slot_array
+
+    g = _generation(store)
+    return read_held_slot_array(store, 0, 0, g, "box") / read_held_slot_array(store, 0, 0, g, "scale")[0]
+
+
+def _rows(store, last):
+    from memory_store import read_held_rows
+
+    return read_held_rows(store, 0, 0, _generation(store), ("surface_xyz", "surface_frame"), last)
+
+
+def _brute_gain(points, surface, minimum, maximum, epsilon):
+    points = np.asarray(points, np.float64)
+    inside = np.all((points >= minimum) & (points <= maximum), axis=1)
+    if len(surface):
+        far = cdist(points, np.asarray(surface, np.float64)).min(axis=1) > epsilon
+    else:
+        far = np.ones(len(points), bool)
+    fresh = points[inside & far]
+    cells = {tuple(c) for c in np.floor((fresh - minimum) / epsilon).astype(np.int64)}
+    return len(cells)
+
+
+def test_recounting_a_steps_own_frames_gives_the_explorers_targets(flown):
+    from learner.distant_cameras import step_gains
+
+    store, records, n = flown["store"], flown["result"].records, flown["explorer"].frames_per_step
+    box, rows = _slot_box(store), _rows(store, len(records) - 1)
+    compared = 0
+    for record in records:
+        frames = [record.step * n + 1 + j for j in range(n)]
+        gains = step_gains(rows["surface_xyz"], rows["surface_frame"], record.step, n, frames, box[0], box[1],
+                           flown["explorer"].epsilon)
+        np.testing.assert_array_equal(gains, record.coverage_target[1:])
+        compared += int(np.sum(record.coverage_target[1:] > 0))
+    assert compared >= 3           # not only zero gains
+
+
+def test_distant_cameras_are_the_pose_frames_with_brute_force_gains(flown):
+    from learner.distant_cameras import with_distant_cameras
+
+    store, records, eps = flown["store"], flown["result"].records, flown["explorer"].epsilon
+    n = flown["explorer"].frames_per_step
+    box, rows = _slot_box(store), _rows(store, len(records) - 1)
+    step = 2
+    batch = with_distant_cameras(store, _coverage_batch(store, step), steps=2, epsilon=eps)
+    poses = batch.ragged["distant_world_T_cam"].item(0)
+    targets = batch.ragged["distant_target"].item(0)
+    distant = [0, 1, 3, 4]
+    np.testing.assert_array_equal(poses, np.stack([records[d].world_T_cam[-1] for d in distant]))
+    s_t = rows["surface_xyz"][rows["surface_frame"] <= step * n]
+    assert len(s_t) == int(records[step].inputs_surface_rows[0])
+    expected = [_brute_gain(rows["surface_xyz"][rows["surface_frame"] == (d + 1) * n], s_t, box[0], box[1], eps)
+                for d in distant]
+    np.testing.assert_array_equal(targets, np.array(expected, dtype=np.float32))
+    assert expected[2] > 0 or expected[3] > 0     # later steps see what step 2 had not
+    assert max(expected[:2]) <= min(expected[2:]) or sum(expected[:2]) < sum(expected[2:])
+
+
+def test_the_last_step_has_only_earlier_distant_cameras(flown):
+    from learner.distant_cameras import distant_steps_of
+
+    assert distant_steps_of(5, 5, 3) == [2, 3, 4]
+    assert distant_steps_of(0, 5, 2) == [1, 2]
+    assert distant_steps_of(3, 3, 0) == []
+
+
+def test_coverage_proxies_all_stores_every_proxy_above_the_threshold(flown):
+    from workers.step_record import coverage_candidates
+
+    occupancy = np.array([0.05, 0.5, 0.2, 0.09], dtype=np.float16)
+    np.testing.assert_array_equal(coverage_candidates(np.zeros((4, 3)), occupancy, None, np.eye(3), 9, 16, 1.0, 0.1),
+                                  [1, 2])
+    for record in flown["result"].records:
+        index = np.asarray(record.coverage_index)
+        assert np.all(record.coverage_occupancy >= np.float16(0.1) * np.float16(1 - 1e-3))
+        assert len(index) == len(np.unique(index))
+
+
+def test_the_coverage_loss_sees_the_distant_cameras(flown):
+    import torch
+
+    from learner.distant_cameras import with_distant_cameras
+    from learner.replay import coverage_item_gains, coverage_targets, replay_settings
+    from models.networks import Networks
+    from scenes.config import CameraConfig
+
+    from tests.learner.conftest import tiny_config
+
+    store, models = flown["store"], flown["models"]
+    camera = CameraConfig.from_dict(tiny_config()["camera"])
+    settings = replay_settings(flown["explorer"], models, camera, None, distant_steps=2)
+    batch = with_distant_cameras(store, _coverage_batch(store, 2), 2, settings.epsilon)
+    generator = torch.Generator().manual_seed(0)
+    gains = coverage_item_gains(Networks.fresh(models, 0).coverage, batch, 0, settings, generator)
+    assert gains.shape == (flown["explorer"].frames_per_step + 1 + 4,)
+    assert coverage_targets(batch, 0).shape == gains.shape
+
+
+def test_distant_cameras_need_every_proxy_stored(tmp_path, compose_tiny):
+    from macarons_config.errors import ConfigError
+    from macarons_launch.config import plain_config
+    from macarons_launch.plan import plan_of
+
+    plain = plain_config(compose_tiny("learner.coverage_distant_steps=2"))
+    with pytest.raises(ConfigError, match="learner.coverage_distant_steps.*coverage_proxies=all"):
+        plan_of(plain, tmp_path, False, "train")
+    plan_of(plain_config(compose_tiny("learner.coverage_distant_steps=2", "explorer.coverage_proxies=all")),
+            tmp_path, False, "train")
