@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from memory_store import newest_step, read_held_frames, read_held_rows, read_held_slot_array
+from memory_store import newest_step, read_frames, read_rows, read_slot_array, still_held
 from memory_store.batch import Batch, RaggedArray
 from models.surface_gain import surface_gain
 
@@ -54,40 +54,38 @@ def step_gains(surface_xyz: np.ndarray, surface_frame: np.ndarray, step: int, fr
     """(len(frames),) gains of the frames (memory frame indices) against S_t, the rows of the
     frames before step `step` (frame 0, the start frame, then frames 1 .. step * n), from a
     trajectory's stored S_t rows surface_xyz (R, 3) and the frame of each, surface_frame (R,)."""
-    surface_xyz = np.asarray(surface_xyz, dtype=np.float64)
     surface_frame = np.asarray(surface_frame)
-    wanted = [surface_xyz[surface_frame == f] for f in frames]
-    queries = np.concatenate(wanted) if wanted else np.zeros((0, 3))
-    s_t = surface_xyz[surface_frame <= step * frames_per_step]
+    wanted_rows = np.flatnonzero(np.isin(surface_frame, frames))
+    wanted_frames = surface_frame[wanted_rows]
+    queries = np.asarray(surface_xyz[wanted_rows], dtype=np.float64)
+    # Not a prefix of the rows: step 0 stores the start frame's rows among its own, in Z-order.
+    s_t = np.asarray(surface_xyz[surface_frame <= step * frames_per_step])
     if len(queries) and len(s_t):
         # Only S_t's points near the frames' can be within epsilon of them.
         low, high = queries.min(axis=0) - epsilon, queries.max(axis=0) + epsilon
         s_t = s_t[np.all((s_t >= low) & (s_t <= high), axis=1)]
-    tree = cKDTree(s_t) if len(s_t) else None
-    return np.array([surface_gain(points, tree, minimum, maximum, epsilon) for points in wanted],
+    tree = cKDTree(np.asarray(s_t, dtype=np.float64)) if len(s_t) else None
+    return np.array([surface_gain(queries[wanted_frames == f], tree, minimum, maximum, epsilon) for f in frames],
                     dtype=np.float32).reshape(len(frames))
 
 
 def item_distant_cameras(store, batch: Batch, i: int, steps: int, epsilon: float) -> DistantCameras:
     """The distant cameras of item i of a coverage batch (NONE when the slot was reused while
-    reading, or when the trajectory has no other committed step)."""
+    reading, or when the trajectory has no other committed step). Five reads: the commit table,
+    the rows, one range of frames, the box and the table again (the seqlock check)."""
     ids, n = batch.ids, store.settings.frames_per_step
     explorer, slot, generation, step = (int(ids.explorer_id[i]), int(ids.slot[i]), int(ids.generation[i]),
                                         int(ids.step[i]))
     newest = newest_step(store, explorer, slot, generation)
-    if newest is None:
-        return NONE
-    distant = distant_steps_of(step, newest, steps)
+    distant = [] if newest is None else distant_steps_of(step, newest, steps)
     if not distant:
         return NONE
     frames = [(d + 1) * n for d in distant]
-    rows = read_held_rows(store, explorer, slot, generation, ("surface_xyz", "surface_frame"), max(distant + [step]))
-    poses = read_held_frames(store, explorer, slot, generation, "world_T_cam", np.array(frames))
-    box = read_held_slot_array(store, explorer, slot, generation, "box")
-    scale = read_held_slot_array(store, explorer, slot, generation, "scale")
-    if rows is None or poses is None or box is None or scale is None:
+    rows = read_rows(store, explorer, slot, ("surface_xyz", "surface_frame"), max(distant + [step]))
+    poses = read_frames(store, explorer, slot, "world_T_cam", frames[0], frames[-1] + 1)[np.array(frames) - frames[0]]
+    box = read_slot_array(store, explorer, slot, "box") / float(read_slot_array(store, explorer, slot, "scale")[0])
+    if not still_held(store, explorer, slot, generation):
         return NONE
-    box = np.asarray(box, dtype=np.float64) / float(np.asarray(scale).reshape(-1)[0])
     target = step_gains(rows["surface_xyz"], rows["surface_frame"], step, n, frames, box[0], box[1], epsilon)
     return DistantCameras(np.asarray(poses, dtype=np.float32), target)
 

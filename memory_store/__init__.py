@@ -15,12 +15,12 @@ from memory_store.errors import (
 from memory_store.reading import (
     newest_step,
     read_frames,
-    read_held_frames,
-    read_held_rows,
-    read_held_slot_array,
     read_held_step_array,
+    read_rows,
+    read_slot_array,
     read_step,
     read_step_array,
+    still_held,
 )
 from memory_store.records import StepRecord, TrajectoryMeta
 from memory_store.sampler import MemorySampler
@@ -33,7 +33,6 @@ __all__ = [
     "MemoryConfig", "MemorySampler", "MemoryStore", "MemoryStoreError", "MemoryWriter", "NotAStoreError",
     "RaggedArray", "RecordError", "SampleTimeout", "SamplingKind", "Schema", "StepRecord", "StoreMismatchError",
     "StoreSettings", "TrajectoryMeta", "WriterStateError", "check", "newest_step", "read_frames",
-    "read_held_frames", "read_held_rows", "read_held_slot_array", "read_held_step_array", "read_step",
-    "read_step_array",
+    "read_held_step_array", "read_rows", "read_slot_array", "read_step", "read_step_array", "still_held",
 ]
 

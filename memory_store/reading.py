@@ -8,6 +8,8 @@ checksum raises (memory_store.integrity), never reads as zeros."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from memory_store import layout
@@ -21,10 +23,18 @@ def _prefix(explorer_id: int, slot: int) -> str:
     return f"{layout.explorer_name(explorer_id)}/{layout.slot_name(slot)}"
 
 
+@functools.lru_cache(maxsize=1024)
+def _opened(store: MemoryStore, path: str):
+    """The array at path opened for reading, once per store: an array's metadata (shape, chunks,
+    codecs) is fixed by the schema, and reads fetch chunks anew, so a handle stays valid (opening
+    costs about as much as reading a small chunk)."""
+    return store.open_array(path)
+
+
 def _read(store: MemoryStore, path: str, selection) -> np.ndarray:
     """array[selection] of the array at path; a damaged chunk raises DamagedStoreError naming
     the array (a missing one, MissingChunkError, its key)."""
-    array = store.open_array(path)
+    array = _opened(store, path)
     try:
         return array[selection]
     except DamagedStoreError:
@@ -63,25 +73,30 @@ def read_held_step_array(store: MemoryStore, explorer_id: int, slot: int, genera
     return _held(store, explorer_id, slot, generation, read_step_array(store, explorer_id, slot, name, step))
 
 
+def still_held(store: MemoryStore, explorer_id: int, slot: int, generation: int) -> bool:
+    """Whether the slot still holds trajectory generation `generation`: values read before
+    this returns True are that trajectory's (the generation is bumped before a new trajectory
+    writes; the seqlock of read_held_step_array)."""
+    return int(store.read_commit_table(explorer_id)[slot, layout.GENERATION]) == int(generation)
+
+
 def _held(store: MemoryStore, explorer_id: int, slot: int, generation: int, value):
     """value while the slot still holds trajectory generation `generation`, else None."""
-    if int(store.read_commit_table(explorer_id)[slot, layout.GENERATION]) != int(generation):
-        return None
-    return value
+    return value if still_held(store, explorer_id, slot, generation) else None
 
 
-def read_held_rows(store: MemoryStore, explorer_id: int, slot: int, generation: int, names: tuple[str, ...],
-                   step: int) -> dict[str, np.ndarray] | None:
+def read_rows(store: MemoryStore, explorer_id: int, slot: int, names: tuple[str, ...],
+              step: int) -> dict[str, np.ndarray]:
     """The rows of append arrays `names` as of committed step `step` (everything steps 0 .. step
-    appended, in stored order) of the trajectory of generation `generation`; None when the slot
-    was reused meanwhile (the seqlock of read_held_step_array). Packed members are unpacked."""
+    appended, in stored order); packed members are unpacked. No seqlock: a reader racing a
+    writer checks still_held after reading."""
     schema, prefix = store.schema, _prefix(explorer_id, slot)
     steps_row = _read(store, f"{prefix}/{layout.STEPS}", step)
     out: dict[str, np.ndarray] = {}
     for name in names:
         spec = schema[name]
         if spec.kind != "append":
-            raise ValueError(f"read_held_rows reads arrays of kind 'append', {name!r} is {spec.kind!r}")
+            raise ValueError(f"read_rows reads arrays of kind 'append', {name!r} is {spec.kind!r}")
         if name in out:
             continue
         rows = slice(0, int(steps_row[layout.append_end_column(schema, spec)]))
@@ -90,26 +105,14 @@ def read_held_rows(store: MemoryStore, explorer_id: int, slot: int, generation: 
             out.update({m: v for m, v in layout.unpack_rows(schema, spec.pack, packed).items() if m in names})
         else:
             out[name] = _read(store, f"{prefix}/{name}", rows)
-    return _held(store, explorer_id, slot, generation, out)
+    return out
 
 
-def read_held_frames(store: MemoryStore, explorer_id: int, slot: int, generation: int, name: str,
-                     frames: np.ndarray) -> np.ndarray | None:
-    """Frames `frames` (committed ones) of frame array `name`, (len(frames), *row_shape), of the
-    trajectory of generation `generation`; None when the slot was reused meanwhile."""
-    frames = np.asarray(frames, dtype=np.int64)
-    values = [read_frames(store, explorer_id, slot, name, int(f), int(f) + 1)[0] for f in frames]
-    spec = store.schema[name]
-    stacked = np.stack(values) if values else np.zeros((0, *spec.row_shape), dtype=spec.np_dtype)
-    return _held(store, explorer_id, slot, generation, stacked)
-
-
-def read_held_slot_array(store: MemoryStore, explorer_id: int, slot: int, generation: int,
-                         name: str) -> np.ndarray | None:
-    """Slot array `name` of the trajectory of generation `generation`; None once reused."""
+def read_slot_array(store: MemoryStore, explorer_id: int, slot: int, name: str) -> np.ndarray:
+    """Slot array `name` (no seqlock: check still_held after reading)."""
     if store.schema[name].kind != "slot":
-        raise ValueError(f"read_held_slot_array reads arrays of kind 'slot', {name!r} is not one")
-    return _held(store, explorer_id, slot, generation, _read(store, f"{_prefix(explorer_id, slot)}/{name}", ...))
+        raise ValueError(f"read_slot_array reads arrays of kind 'slot', {name!r} is not one")
+    return _read(store, f"{_prefix(explorer_id, slot)}/{name}", ...)
 
 
 def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> StepRecord:

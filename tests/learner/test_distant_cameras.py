@@ -50,16 +50,15 @@ def _generation(store):
 
 
 def _slot_box(store):
-    from memory_store import read_held_slot_array
+    from memory_store import read_slot_array
 
-    g = _generation(store)
-    return read_held_slot_array(store, 0, 0, g, "box") / read_held_slot_array(store, 0, 0, g, "scale")[0]
+    return read_slot_array(store, 0, 0, "box") / read_slot_array(store, 0, 0, "scale")[0]
 
 
 def _rows(store, last):
-    from memory_store import read_held_rows
+    from memory_store import read_rows
 
-    return read_held_rows(store, 0, 0, _generation(store), ("surface_xyz", "surface_frame"), last)
+    return read_rows(store, 0, 0, ("surface_xyz", "surface_frame"), last)
 
 
 def _brute_gain(points, surface, minimum, maximum, epsilon):
@@ -108,6 +107,20 @@ def test_distant_cameras_are_the_pose_frames_with_brute_force_gains(flown):
     np.testing.assert_array_equal(targets, np.array(expected, dtype=np.float32))
     assert expected[2] > 0 or expected[3] > 0     # later steps see what step 2 had not
     assert max(expected[:2]) <= min(expected[2:]) or sum(expected[:2]) < sum(expected[2:])
+
+
+def test_a_reused_slot_gives_no_distant_camera(flown):
+    from dataclasses import replace
+
+    from learner.distant_cameras import item_distant_cameras
+
+    store = flown["store"]
+    batch = _coverage_batch(store, 2)
+    stale = replace(batch.ids, generation=batch.ids.generation + 1)
+    from memory_store.batch import Batch
+    found = item_distant_cameras(store, Batch(batch.kind, batch.arrays, batch.ragged, stale), 0, 2, 0.02)
+    assert found.target.shape == (0,) and found.world_T_cam.shape == (0, 4, 4)
+    assert len(item_distant_cameras(store, batch, 0, 2, 0.02).target) == 4
 
 
 def test_the_last_step_has_only_earlier_distant_cameras(flown):
