@@ -26,7 +26,8 @@ resume: null
 budget:
   trajectories: 1
   minutes: 45
-# Ray: address null starts a local Ray with num_cpus (null: all cores); `ray.address=auto` joins a cluster.
+# Ray: address null starts a local Ray with num_cpus (null: all cores) on 127.0.0.1; `ray.address=<head host:port>`
+# (or auto) joins a cluster (docs/system.md, Scaling out).
 # explorer_threads / learner_threads: torch threads of each explorer / of the learner; null: automatic,
 # cores shared out (explorer: num_cpus // (workers + 1 if the learner trains); learner: the rest).
 ray:
@@ -38,6 +39,14 @@ ray:
   profile_dir: null
   # Ray's own log lines (its start, its warnings) go to <run_dir>/logs/ray.log; true: also to the console.
   log_to_console: false
+  # GPUs each explorer / the learner asks Ray for (fractions share a GPU); null: automatic, 0 when its
+  # device (explorer.device, learner.device) is the CPU, else an equal share of the visible GPUs.
+  explorer_gpus: null
+  learner_gpus: null
+  # Custom Ray resources each explorer / the learner asks for, e.g. {explorer_node: 1} to place the
+  # explorers on the nodes started with `ray start --resources='{"explorer_node": 4}'`; null: none.
+  explorer_resources: null
+  learner_resources: null
 
 hydra:
   job:

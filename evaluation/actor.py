@@ -18,7 +18,10 @@ class EvaluationActor:
         return self.worker.run(item)
 
 
-def remote_evaluator(scenes_config, config, trajectories_folder: str):
-    """An evaluation actor handle (not restarted: a failed trajectory fails the evaluation)."""
-    return ray.remote(EvaluationActor).options(num_cpus=0, max_restarts=0).remote(
-        scenes_config, config, trajectories_folder)
+def remote_evaluator(scenes_config, config, trajectories_folder: str, placement: dict | None = None):
+    """An evaluation actor handle (not restarted: a failed trajectory fails the evaluation);
+    placement: {"num_gpus", "resources"} it asks Ray for (None: neither)."""
+    placement = placement or {}
+    return ray.remote(EvaluationActor).options(num_cpus=0, num_gpus=placement.get("num_gpus", 0),
+                                               resources=placement.get("resources") or None,
+                                               max_restarts=0).remote(scenes_config, config, trajectories_folder)

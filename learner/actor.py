@@ -31,7 +31,8 @@ class LearnerActor:
     @ray.method(enable_task_events=False)
     def weights_ref(self) -> tuple[int, list]:
         """(version, [ObjectRef of the state dicts]); the ref is put once per version (inside a
-        list so Ray hands over the reference, not the weights)."""
+        list so Ray hands over the reference, not the weights). The state dicts are CPU tensors
+        (Learner.weights), so any node can read them; each explorer loads them onto its device."""
         version = self.service.learner.version
         if self._published is None or self._published[0] != version:
             version, weights = self.service.weights()
@@ -42,7 +43,10 @@ class LearnerActor:
         return self.service.stop()
 
 
-def remote_learner(spec: LearnerSpec, name: str | None = None):
-    """A restartable learner actor handle; `name`: the name explorers find it by (ray.get_actor)."""
-    return ray.remote(LearnerActor).options(num_cpus=0, max_restarts=-1, max_task_retries=0,
-                                            max_concurrency=4, name=name).remote(spec)
+def remote_learner(spec: LearnerSpec, name: str | None = None, placement: dict | None = None):
+    """A restartable learner actor handle; `name`: the name explorers find it by (ray.get_actor);
+    placement: {"num_gpus", "resources"} it asks Ray for (macarons_launch.devices.placement)."""
+    placement = placement or {}
+    return ray.remote(LearnerActor).options(num_cpus=0, num_gpus=placement.get("num_gpus", 0),
+                                            resources=placement.get("resources") or None, max_restarts=-1,
+                                            max_task_retries=0, max_concurrency=4, name=name).remote(spec)

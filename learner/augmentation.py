@@ -82,7 +82,8 @@ def turn_about_up(up: np.ndarray, angle: float, pivot: np.ndarray) -> np.ndarray
 
 def jitter_factors(config: AugmentationConfig, generator: torch.Generator) -> torch.Tensor:
     """(4,) brightness, contrast, saturation factors and hue shift (turns) for one item."""
-    u = torch.rand(4, generator=generator, dtype=torch.float64) * 2 - 1
+    # Drawn where the generator lives (learner.device), read on the CPU.
+    u = torch.rand(4, generator=generator, dtype=torch.float64, device=generator.device).cpu() * 2 - 1
     return torch.tensor([1 + config.brightness * u[0], 1 + config.contrast * u[1],
                          1 + config.saturation * u[2], config.hue * u[3]], dtype=torch.float32)
 
@@ -96,14 +97,15 @@ def colour_jitter(images: torch.Tensor, factors: torch.Tensor) -> torch.Tensor:
     hue rotates the chroma plane of YIQ. Result clamped to [0, 1]."""
     brightness, contrast, saturation, hue = (float(f) for f in factors)
     x = images * brightness
-    grey = (x * _RGB_TO_YIQ[0].view(3, 1, 1)).sum(-3, keepdim=True)
+    yiq = _RGB_TO_YIQ.to(images.device)
+    grey = (x * yiq[0].view(3, 1, 1)).sum(-3, keepdim=True)
     x = (x - grey.mean(dim=(-1, -2), keepdim=True)) * contrast + grey.mean(dim=(-1, -2), keepdim=True)
-    grey = (x * _RGB_TO_YIQ[0].view(3, 1, 1)).sum(-3, keepdim=True)
+    grey = (x * yiq[0].view(3, 1, 1)).sum(-3, keepdim=True)
     x = grey + (x - grey) * saturation
     if hue:
         angle = 2 * math.pi * hue
         rotate = torch.tensor([[1, 0, 0], [0, math.cos(angle), -math.sin(angle)],
                                [0, math.sin(angle), math.cos(angle)]], dtype=torch.float32)
-        transform = torch.linalg.inv(_RGB_TO_YIQ) @ rotate @ _RGB_TO_YIQ
+        transform = (torch.linalg.inv(_RGB_TO_YIQ) @ rotate @ _RGB_TO_YIQ).to(images.device)
         x = torch.einsum("ij,...jhw->...ihw", transform, x)
     return x.clamp(0.0, 1.0)

@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from macarons_config.devices import parse_device
 from macarons_config.errors import ConfigError, reject_unknown, section_mapping
 from models.config import NETWORK_NAMES
 
@@ -141,6 +142,9 @@ class LearnerConfig:
       networks start from instead of a fresh initialisation; None: fresh networks and the cube
       initialisation. A run that resumes from its own checkpoint ignores it. This is how the
       shipped depth network rides along a perfect-depth run, and how a run fine-tunes weights.
+    device: where the networks, optimiser states, replay tensors and the learner's generator
+      live: "auto" (CUDA when torch sees a GPU in the learner's process), "cpu", "cuda" or
+      "cuda:N" (models.device). Checkpoints and published weights hold CPU tensors.
     """
 
     replay: ReplayConfig
@@ -156,6 +160,7 @@ class LearnerConfig:
     wait_s: float = 0.05
     track: str = "rgb"
     initial_weights: str | None = None
+    device: str = "auto"
 
     @classmethod
     def from_dict(cls, d, replay=None, track=None) -> "LearnerConfig":
@@ -168,7 +173,8 @@ class LearnerConfig:
             replay = ReplayConfig(depth=0, occupancy=replay.occupancy, coverage=replay.coverage)
         d = section_mapping(d, section)
         reject_unknown(d, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
-                     "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights"), section)
+                     "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights", "device"),
+                      section)
         initial = d.get("initial_weights")
         if initial is not None and (not isinstance(initial, str) or not initial.strip()):
             raise ConfigError("learner.initial_weights", f"must be a path to a weights file or null, got {initial!r}")
@@ -185,7 +191,7 @@ class LearnerConfig:
                    augmentation=AugmentationConfig.from_dict(d.get("augmentation")),
                    initialisation=InitialisationConfig.from_dict(d.get("initialisation")),
                    wait_s=_float(d, "wait_s", section, 0.05, 0, open_low=True), track=track,
-                   initial_weights=initial)
+                   initial_weights=initial, device=parse_device(d.get("device", "auto"), "learner.device"))
 
     @classmethod
     def from_cfg(cls, cfg: Any) -> "LearnerConfig":

@@ -4,7 +4,6 @@ with versioned weights and atomic checkpoints. Plain class, no Ray (learner/acto
 
 from __future__ import annotations
 
-import copy
 import random
 import time
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ from learner.schedule import make_optimiser
 from memory_store.batch import BatchIds
 from models.candidate_gains import candidate_gains
 from models.coverage_net import coverage_loss
+from models.device import resolve_device, to_cpu
 from models.networks import Networks
 from models.view_inputs import view_inputs
 
@@ -55,7 +55,9 @@ class Learner:
         self.seed = int(seed)
         self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
         self.on_update = on_update
-        self.networks = Networks.fresh(settings.models, seed)
+        # learner.device: networks (hence optimiser states), replay tensors and the generator.
+        self.device = resolve_device(config.device)
+        self.networks = Networks.fresh(settings.models, seed).to(self.device)
         for name in NETWORKS:
             getattr(self.networks, name).train()
         self.optimisers, self.schedulers = {}, {}
@@ -68,7 +70,8 @@ class Learner:
         self.version = 0
         self.initialised = False
         self.started_from: str | None = None
-        self.generator = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, 7]).generate_state(1)[0]))
+        self.generator = torch.Generator(device=self.device).manual_seed(
+            int(np.random.SeedSequence([self.seed, 7]).generate_state(1)[0]))
         self.rng = np.random.default_rng([self.seed, 11])
 
     # ---- counters ---------------------------------------------------------------------------
@@ -92,18 +95,19 @@ class Learner:
             scene = cube_scene(init, K, settings.height, settings.width, settings.sensor_range, self.rng)
             history = cube_histories(scene, history_cfg.elevation_bins, history_cfg.azimuth_bins)
             cam_T_world = np.linalg.inv(scene.world_T_cam[0])
-            inputs = view_inputs(cam_T_world, scene.proxies, history, history_cfg, surface=scene.surface)
+            inputs = view_inputs(cam_T_world, scene.proxies, history, history_cfg, surface=scene.surface,
+                                 device=self.device)
             proxies, surface, features = inputs.query, inputs.surface, inputs.features
-            target = torch.from_numpy(scene.occupied.astype(np.float32))
-            predicted = self.networks.occupancy(proxies[None], surface[None], torch.tensor([len(surface)]),
-                                                features[None])[0]
+            target = torch.from_numpy(scene.occupied.astype(np.float32)).to(self.device)
+            predicted = self.networks.occupancy(proxies[None], surface[None],
+                                                torch.tensor([len(surface)], device=self.device), features[None])[0]
             occupancy_loss = torch.mean((predicted - target) ** 2)
             _minimise(optimisers["occupancy"], occupancy_loss)
-            view_T_cameras = torch.from_numpy((cam_T_world @ scene.world_T_cam).astype(np.float32))
+            view_T_cameras = torch.from_numpy((cam_T_world @ scene.world_T_cam).astype(np.float32)).to(self.device)
             gains = candidate_gains(self.networks.coverage, proxies, target, features, view_T_cameras,
-                                    torch.from_numpy(K.astype(np.float32)), settings.height, settings.width,
-                                    self.generator, max_depth=settings.sensor_range).gains
-            cover = coverage_loss(gains[None], torch.from_numpy(scene.coverage_target)[None])
+                                    torch.from_numpy(K.astype(np.float32)).to(self.device), settings.height,
+                                    settings.width, self.generator, max_depth=settings.sensor_range).gains
+            cover = coverage_loss(gains[None], torch.from_numpy(scene.coverage_target).to(self.device)[None])
             _minimise(optimisers["coverage"], cover)
             losses.append((float(occupancy_loss.detach()), float(cover.detach())))
         self.initialised = True
@@ -163,13 +167,14 @@ class Learner:
 
     # ---- weights and checkpoints ------------------------------------------------------------
     def weights(self) -> dict:
-        """Copies of the three state dicts (safe to hand out while training goes on)."""
-        return {name: copy.deepcopy(getattr(self.networks, name).state_dict()) for name in NETWORKS}
+        """CPU copies of the three state dicts (safe to hand out while training goes on): what is
+        published to the explorers and checkpointed, whatever learner.device is."""
+        return {name: to_cpu(getattr(self.networks, name).state_dict()) for name in NETWORKS}
 
     def state(self) -> dict:
         return {
             "models": self.weights(),
-            "optimisers": {n: copy.deepcopy(o.state_dict()) for n, o in self.optimisers.items()},
+            "optimisers": {n: to_cpu(o.state_dict()) for n, o in self.optimisers.items()},
             "schedulers": {n: s.state_dict() for n, s in self.schedulers.items()},
             "updates": dict(self.updates), "version": self.version, "initialised": self.initialised,
             "last_loss": dict(self.last_loss), "seed": self.seed,
@@ -203,9 +208,19 @@ class Learner:
         self.started_from = state.get("started_from")
         self.last_loss = dict(state["last_loss"])
         torch.set_rng_state(state["rng"]["torch"])
-        self.generator.set_state(state["rng"]["generator"])
+        self._restore_generator(state["rng"]["generator"])
         self.rng.bit_generator.state = state["rng"]["numpy"]
         random.setstate(state["rng"]["python"])
+
+    def _restore_generator(self, saved: torch.Tensor) -> None:
+        """The generator's saved state; a state saved on another kind of device (a CPU run resumed
+        on a GPU: CUDA generators keep another state) cannot be set, so the generator is seeded
+        from (seed, updates done) instead: deterministic, but not the stream the run would have had."""
+        try:
+            self.generator.set_state(saved)
+        except RuntimeError:
+            self.generator.manual_seed(int(np.random.SeedSequence([self.seed, 7, self.total_updates])
+                                           .generate_state(1)[0]))
 
     def latest_checkpoint(self) -> Path | None:
         if self.checkpoint_dir is None:

@@ -24,6 +24,7 @@ from models.cost_volume import plane_depths
 from models.coverage_net import coverage_loss
 from models.depth_hints import plane_sweep_hint
 from models.depth_loss import depth_loss
+from models.device import module_device
 from models.view_inputs import ViewInputs, view_inputs
 from scenes.camera import invert_rigid
 
@@ -55,9 +56,14 @@ def sampling_kinds(sources: int) -> dict[str, SamplingKind]:
     }
 
 
+def _uniform(generator: torch.Generator) -> float:
+    """One uniform draw in [0, 1), made where the generator lives (learner.device)."""
+    return float(torch.rand(1, generator=generator, device=generator.device))
+
+
 def _mirrored(settings: ReplaySettings, generator: torch.Generator) -> bool:
     aug = settings.augmentation
-    return aug is not None and float(torch.rand(1, generator=generator)) < aug.mirror_probability
+    return aug is not None and _uniform(generator) < aug.mirror_probability
 
 
 @dataclass(frozen=True)
@@ -73,15 +79,16 @@ def draw_scene_augmentation(settings: ReplaySettings, generator: torch.Generator
     aug = settings.augmentation
     if aug is None:
         return SceneAugmentation()
-    mirror = float(torch.rand(1, generator=generator)) < aug.mirror_probability
-    turn = float(torch.rand(1, generator=generator)) < aug.rotation_probability
-    angle = 2 * np.pi * float(torch.rand(1, generator=generator)) if turn else 0.0
+    mirror = _uniform(generator) < aug.mirror_probability
+    turn = _uniform(generator) < aug.rotation_probability
+    angle = 2 * np.pi * _uniform(generator) if turn else 0.0
     return SceneAugmentation(mirror=mirror, angle=angle)
 
 
 def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: torch.Generator) -> torch.Tensor:
     """depth_loss on B windows: target frame m, sources 0..m-1 for the network, and the
-    m previous plus the next frame for the photometric loss."""
+    m previous plus the next frame for the photometric loss. Tensors go where the network is."""
+    device = module_device(net)
     rgb = np.asarray(batch.arrays["rgb"])                       # (B, m + 2, H, W, 3) uint8
     poses = np.asarray(batch.arrays["world_T_cam"], dtype=np.float64)
     m = settings.sources
@@ -90,13 +97,13 @@ def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: to
         item_rgb, item_poses = rgb[i], poses[i]
         if _mirrored(settings, generator):
             item_rgb, item_poses = flip_images(item_rgb), mirror_world_T_cam(item_poses)
-        frames = torch.from_numpy(np.ascontiguousarray(item_rgb)).permute(0, 3, 1, 2).float() / 255.0
+        frames = torch.from_numpy(np.ascontiguousarray(item_rgb)).to(device).permute(0, 3, 1, 2).float() / 255.0
         if settings.augmentation is not None:
             frames = colour_jitter(frames, jitter_factors(settings.augmentation, generator))
         images.append(frames)
         world_T_cams.append(torch.from_numpy(item_poses.astype(np.float32)))
-    images, world_T_cams = torch.stack(images), torch.stack(world_T_cams)
-    K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32)).expand(batch.size, 3, 3)
+    images, world_T_cams = torch.stack(images), torch.stack(world_T_cams).to(device)
+    K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32)).to(device).expand(batch.size, 3, 3)
     target, target_pose = images[:, m], world_T_cams[:, m]
     prediction = net(target, images[:, :m], target_pose, world_T_cams[:, :m], K)
     loss_sources = torch.cat([images[:, :m], images[:, m + 1:]], dim=1)
@@ -105,7 +112,7 @@ def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: to
     hint = None
     if cfg.hint_planes:
         hint = plane_sweep_hint(target, loss_sources, target_pose, loss_poses, K,
-                                plane_depths(cfg.d_min, cfg.d_max, cfg.hint_planes, spacing="log"),
+                                plane_depths(cfg.d_min, cfg.d_max, cfg.hint_planes, device=device, spacing="log"),
                                 cfg.ssim_weight)
     return depth_loss(prediction, target, loss_sources, target_pose, loss_poses, K, cfg.d_min, cfg.d_max,
                       cfg.ssim_weight, cfg.smoothness_weight, spacing=cfg.output_spacing,
@@ -113,7 +120,7 @@ def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: to
 
 
 def _view_inputs(proxy_xyz, history_packed, view_world_T_cam, settings: ReplaySettings,
-                 augment: SceneAugmentation, up=None, surface=None) -> tuple[ViewInputs, np.ndarray]:
+                 augment: SceneAugmentation, up=None, surface=None, device=None) -> tuple[ViewInputs, np.ndarray]:
     """(the view-space inputs of models.view_inputs, cam_T_world (4, 4)) of stored proxies, their
     packed histories and S'_t (surface, or None) seen from the step's camera; the augmentation
     transforms the world-space inputs and cam_T_world maps the (augmented) scene into view space."""
@@ -132,14 +139,14 @@ def _view_inputs(proxy_xyz, history_packed, view_world_T_cam, settings: ReplaySe
             raise ValueError("turning replayed inputs needs the scene's up vector (slot array 'up')")
         up = mirror_points(np.asarray(up, dtype=np.float64)) if augment.mirror else np.asarray(up, dtype=np.float64)
         cam_T_world = cam_T_world @ turn_about_up(up, augment.angle, view[:3, 3])
-    return view_inputs(cam_T_world, points, history, history_cfg, surface=surface), cam_T_world
+    return view_inputs(cam_T_world, points, history, history_cfg, surface=surface, device=device), cam_T_world
 
 
 def occupancy_item_inputs(batch: Batch, i: int, settings: ReplaySettings,
-                          augment: SceneAugmentation = SceneAugmentation()):
+                          augment: SceneAugmentation = SceneAugmentation(), device=None):
     """(query (Q, 3), surface (S, 3), features (Q, n_sh), target (Q,)) of item i in the view
-    space of its step, as the explorer had them at the step's start; None when the step
-    has no query or S'_t was empty."""
+    space of its step, as the explorer had them at the step's start, on `device` (None: the
+    CPU); None when the step has no query or S'_t was empty."""
     count = int(batch.arrays["query_count"][i][0])
     filtered = batch.ragged["filtered_row"].item(i)[:int(batch.arrays["inputs_filtered_rows"][i][0])]
     if count == 0 or len(filtered) == 0:
@@ -148,8 +155,8 @@ def occupancy_item_inputs(batch: Batch, i: int, settings: ReplaySettings,
     inputs, _ = _view_inputs(
         batch.arrays["proxy_xyz"][i][query_index], batch.arrays["query_history"][i][:count],
         batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i],
-        surface=np.asarray(batch.ragged["surface_xyz"].item(i)[filtered], dtype=np.float32))
-    target = torch.from_numpy(np.asarray(batch.arrays["query_occupancy"][i][:count], dtype=np.float32))
+        surface=np.asarray(batch.ragged["surface_xyz"].item(i)[filtered], dtype=np.float32), device=device)
+    target = torch.from_numpy(np.asarray(batch.arrays["query_occupancy"][i][:count], dtype=np.float32)).to(device)
     return inputs.query, inputs.surface, inputs.features, target
 
 
@@ -158,13 +165,14 @@ def occupancy_replay_loss(net, batch: Batch, settings: ReplaySettings,
     """MSE between predicted occupancy of the step's queries and their pseudo-GT, inputs
     (S'_t, histories, view space) as of the step's start. None if no item has queries
     and a surface."""
-    losses = []
+    losses, device = [], module_device(net)
     for i in range(batch.size):
-        inputs = occupancy_item_inputs(batch, i, settings, draw_scene_augmentation(settings, generator))
+        inputs = occupancy_item_inputs(batch, i, settings, draw_scene_augmentation(settings, generator), device)
         if inputs is None:
             continue
         query, surface, features, target = inputs
-        predicted = net(query[None], surface[None], torch.tensor([surface.shape[0]]), features[None])[0]
+        predicted = net(query[None], surface[None], torch.tensor([surface.shape[0]], device=device),
+                        features[None])[0]
         losses.append(torch.mean((predicted - target) ** 2))
     return torch.stack(losses).mean() if losses else None
 
@@ -172,18 +180,19 @@ def occupancy_replay_loss(net, batch: Batch, settings: ReplaySettings,
 def coverage_item_gains(net, batch: Batch, i: int, settings: ReplaySettings, generator: torch.Generator,
                         augment: SceneAugmentation = SceneAugmentation()) -> torch.Tensor:
     """(n + 1,) predicted gains of item i's cameras (current camera first, then the n captured
-    frames), from its inputs as the explorer had them (optionally augmented)."""
-    K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32))
+    frames), from its inputs as the explorer had them (optionally augmented), on the network's device."""
+    device = module_device(net)
+    K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32)).to(device)
     # The proxies the frustum sampler can draw (the explorer stored exactly those).
     index = np.asarray(batch.ragged["coverage_index"].item(i), dtype=np.int64)
     inputs, cam_T_world = _view_inputs(
         batch.arrays["proxy_xyz"][i][index], batch.ragged["coverage_history"].item(i),
-        batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i])
+        batch.arrays["view_world_T_cam"][i], settings, augment, batch.arrays["up"][i], device=device)
     cameras = np.asarray(batch.arrays["coverage_world_T_cam"][i], dtype=np.float64)
     if augment.mirror:
         cameras = mirror_world_T_cam(cameras)
-    view_T_cameras = torch.from_numpy((cam_T_world @ cameras).astype(np.float32))
-    occupancy = torch.from_numpy(np.asarray(batch.ragged["coverage_occupancy"].item(i), dtype=np.float32))
+    view_T_cameras = torch.from_numpy((cam_T_world @ cameras).astype(np.float32)).to(device)
+    occupancy = torch.from_numpy(np.asarray(batch.ragged["coverage_occupancy"].item(i), dtype=np.float32)).to(device)
     return candidate_gains(net, inputs.query, occupancy, inputs.features, view_T_cameras, K, settings.height,
                            settings.width, generator, max_depth=settings.sensor_range).gains
 
@@ -206,7 +215,7 @@ def coverage_replay_loss(net, batch: Batch, settings: ReplaySettings,
             continue
         augment = draw_scene_augmentation(settings, generator)
         gains = coverage_item_gains(net, batch, i, settings, generator, augment)
-        losses.append(coverage_loss(gains[None], torch.from_numpy(target)[None]))
+        losses.append(coverage_loss(gains[None], torch.from_numpy(target).to(gains.device)[None]))
     return torch.stack(losses).mean() if losses else None
 
 

@@ -40,18 +40,23 @@ def evaluate_task(cfg: DictConfig, overrides=None) -> None:
         raise ConfigError("workers", f"must be an integer >= 1 (evaluation workers) or null (every core), "
                                      f"got {workers!r}")
     from evaluation.task import run_task
+    from macarons_launch.devices import placement
 
+    # The learned planners fly on explorer.device; each Ray actor asks for its share of the GPUs.
+    device = config.planner.explorer.device if config.planner is not None else "cpu"
+    evaluator = placement("explorer", device, dict(plain.get("ray") or {}), workers, joined=False)
     if workers == 1:
         run_task(scenes_config, config, run_dir)
     else:
         print(f"evaluation over {workers} Ray actors", flush=True)
-        run_task(scenes_config, config, run_dir, fly=fly_on_ray(workers, run_dir))
+        run_task(scenes_config, config, run_dir, fly=fly_on_ray(workers, run_dir, evaluator))
 
 
-def fly_on_ray(workers: int, run_dir):
+def fly_on_ray(workers: int, run_dir, placement: dict | None = None):
     """A `fly` for evaluation.task.run_task that uses `workers` actors of a local Ray of this
     run's own (on the loopback interface; Ray's log lines to <run_dir>/logs/ray.log), or of the
-    Ray already running in this process."""
+    Ray already running in this process; placement: what each actor asks Ray for
+    (macarons_launch.devices.placement)."""
 
     def fly(scenes_config, config, folder, items, progress):
         import ray
@@ -64,7 +69,8 @@ def fly_on_ray(workers: int, run_dir):
             start_local_ray(max(workers, os.cpu_count() or 1), configure_logging=False)
         log = ray_log_file(run_dir) if owned else None
         try:
-            actors = [remote_evaluator(scenes_config, config, str(folder)) for _ in range(min(workers, len(items)))]
+            actors = [remote_evaluator(scenes_config, config, str(folder), placement)
+                      for _ in range(min(workers, len(items)))]
             queue, pending, results = list(items), {}, []
 
             def submit(actor):

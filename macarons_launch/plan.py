@@ -5,7 +5,7 @@ Ray runs and how many torch threads each process gets (SystemPlan, plan_of)."""
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from macarons_config.errors import ConfigError
@@ -31,6 +31,9 @@ class SystemPlan:
     # The training track (workers.config.TRACKS): "rgb", or the "perfect_depth" ablation.
     track: str = "rgb"
     ray_log_to_console: bool = False
+    # What each actor asks Ray for (macarons_launch.devices.placement): {"num_gpus", "resources"}.
+    learner_placement: dict = field(default_factory=dict)
+    explorer_placement: dict = field(default_factory=dict)
 
 
 def checked_initial_weights(given: str, models, preset: str | None) -> Path:
@@ -105,7 +108,8 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
                       ray_log_to_console=ray_section.get("log_to_console", False),
                       poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
-                      resumed=resumed, track=explorer.track)
+                      resumed=resumed, track=explorer.track,
+                      **_placements(ray_section, learner_config.device, explorer.device, workers, task))
 
 
 def _workers_and_seed(plain: dict, task: str) -> tuple[int, int]:
@@ -118,6 +122,18 @@ def _workers_and_seed(plain: dict, task: str) -> tuple[int, int]:
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ConfigError("seed", f"must be an integer, got {seed!r}")
     return workers, seed
+
+
+def _placements(ray_section: dict, learner_device: str, explorer_device: str, workers: int, task: str) -> dict:
+    """The learner's and the explorers' Ray requests; the learner shares the GPUs with the
+    explorers of a training run (task=replay: it has them alone)."""
+    from macarons_launch.devices import placement
+
+    actors = 1 + (workers if task == "train" else 0)
+    joined = bool(ray_section.get("address"))
+    return {"learner_placement": placement("learner", learner_device, ray_section, actors, joined),
+            "explorer_placement": placement("explorer", explorer_device, ray_section, actors, joined)
+            if task == "train" else {}}
 
 
 def _ray_section(plain: dict) -> dict:

@@ -29,6 +29,9 @@ from macarons_launch.config import CONF, plain_config, run_dir_of
 
 # What a resume may change: explorers, budget, Ray, the display and polling, fault injection.
 CHANGEABLE_ON_RESUME = ("workers", "budget", "ray", "train", "fault")
+# ... and where the networks run (a run may move to a GPU and back): the same computation.
+CHANGEABLE_DEVICES = ("learner.device", "explorer.device")
+CHANGEABLE = ", ".join(CHANGEABLE_ON_RESUME + CHANGEABLE_DEVICES)
 # Where the run is, not what it computes.
 PLACE_KEYS = ("resume", "run_dir", "hydra")
 OVERRIDES = "overrides.yaml"
@@ -73,7 +76,7 @@ def resolved_config(cfg, overrides: list[str] | None) -> tuple[dict, Path, bool]
             if changes:
                 raise ConfigError("run_dir", f"{run_dir} holds a run whose config differs from this command's in "
                                              f"{describe(changes)}. Continue that run with resume={run_dir} (it may "
-                                             f"change only {', '.join(CHANGEABLE_ON_RESUME)}), or use another run_dir")
+                                             f"change only {CHANGEABLE}), or use another run_dir")
         return plain, run_dir, False
     folder = Path(str(resume)).expanduser().resolve()
     saved = folder / "config.yaml"
@@ -91,11 +94,15 @@ def resolved_config(cfg, overrides: list[str] | None) -> tuple[dict, Path, bool]
     if changes:
         raise ConfigError("resume", f"resume={folder} continues that run with its own config.yaml; this command "
                                     f"changes {describe(changes)}. A resume may change only "
-                                    f"{', '.join(CHANGEABLE_ON_RESUME)}: for other settings start a new run "
+                                    f"{CHANGEABLE}: for other settings start a new run "
                                     f"(another run_dir)")
     for key in CHANGEABLE_ON_RESUME:
         if key in plain:
             base[key] = plain[key]
+    for key in CHANGEABLE_DEVICES:
+        section, name = key.split(".")
+        if value_at(plain, key) is not ABSENT and isinstance(base.get(section), dict):
+            base[section][name] = plain[section][name]
     base["resume"] = str(folder)
     return base, folder, True
 
@@ -170,8 +177,8 @@ def leaves(tree, prefix: str = "") -> dict:
 
 
 def _compared(key: str) -> bool:
-    top = key.replace("/", ".").split(".")[0]
-    return top not in CHANGEABLE_ON_RESUME + PLACE_KEYS
+    dotted = key.replace("/", ".")
+    return dotted.split(".")[0] not in CHANGEABLE_ON_RESUME + PLACE_KEYS and dotted not in CHANGEABLE_DEVICES
 
 
 def _is_group(key: str) -> bool:

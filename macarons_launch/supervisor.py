@@ -51,7 +51,7 @@ class Supervisor:
             self._specs = (self.plan.learner, self.plan.explorer)
             # Unique per run: a sweep's jobs, or runs sharing a cluster, never find another's learner.
             self._learner_name = f"macarons-learner-{uuid.uuid4().hex[:12]}"
-            learner = remote_learner(self._specs[0], self._learner_name)
+            learner = remote_learner(self._specs[0], self._learner_name, self.plan.learner_placement)
             explorers, runs = {}, {}
             try:
                 self._start(learner, explorers, runs)
@@ -80,7 +80,7 @@ class Supervisor:
         self._saw("learner", ray.get(learner.pid.remote()))
         remaining = remaining_trajectories(plan.budget.trajectories, plan.workers, self.recorder.finished_before)
         for i in range(plan.workers if self.task == "train" else 0):
-            explorers[i] = remote_explorer(self._specs[1], i, self._learner_name)
+            explorers[i] = remote_explorer(self._specs[1], i, self._learner_name, plan.explorer_placement)
         # Every explorer builds its first scene, then all start flying at once (a build beside
         # a flight would only slow that flight down).
         flying = [i for i in explorers if remaining[i] != 0]

@@ -28,10 +28,11 @@ def plane_sweep_hint(target_rgb: torch.Tensor, source_rgb: torch.Tensor, target_
     (B, H, W))``: the winning plane's depth and its error.
     """
     batch, _, height, width = target_rgb.shape
-    best_error = torch.full((batch, height, width), float("inf"), dtype=target_rgb.dtype)
-    best_depth = torch.zeros((batch, 1, height, width), dtype=target_rgb.dtype)
+    like = {"dtype": target_rgb.dtype, "device": target_rgb.device}
+    best_error = torch.full((batch, height, width), float("inf"), **like)
+    best_depth = torch.zeros((batch, 1, height, width), **like)
     for depth in depths.tolist():
-        plane = torch.full((batch, 1, height, width), depth, dtype=target_rgb.dtype)
+        plane = torch.full((batch, 1, height, width), depth, **like)
         error = reprojection_errors(plane, target_rgb, source_rgb, target_world_T_cam, source_world_T_cam,
                                     K, ssim_weight).min(dim=1).values
         better = error < best_error

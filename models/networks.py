@@ -83,6 +83,19 @@ class Networks:
     def state_dicts(self) -> dict:
         return {name: getattr(self, name).state_dict() for name in NAMES}
 
+    def to(self, device) -> "Networks":
+        """The three networks moved to `device` (in place; a no-op on their own device)."""
+        for name in NAMES:
+            getattr(self, name).to(device)
+        return self
+
+    @property
+    def device(self) -> torch.device:
+        """Where the networks are (they move together, Networks.to)."""
+        from .device import module_device
+
+        return module_device(self.occupancy)
+
     def eval(self) -> "Networks":
         for name in NAMES:
             getattr(self, name).eval()

@@ -37,36 +37,38 @@ class ViewInputs:
     surface: torch.Tensor | None = None
 
 
-def view_transform(cam_T_world: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-    """(rotation (3, 3), translation (3,)) float32 of a rigid transform (4, 4)."""
+def view_transform(cam_T_world: np.ndarray, device=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(rotation (3, 3), translation (3,)) float32 of a rigid transform (4, 4), on `device`
+    (None: the CPU)."""
     cam_T_world = np.asarray(cam_T_world)
-    return (torch.from_numpy(cam_T_world[:3, :3].astype(np.float32)),
-            torch.from_numpy(cam_T_world[:3, 3].astype(np.float32)))
+    return (torch.from_numpy(cam_T_world[:3, :3].astype(np.float32)).to(device),
+            torch.from_numpy(cam_T_world[:3, 3].astype(np.float32)).to(device))
 
 
 def to_view(points, rotation: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:
-    """(N, 3) points (array or tensor) in view space, float32."""
+    """(N, 3) points (array or tensor) in view space, float32, on the rotation's device."""
     if isinstance(points, torch.Tensor):
-        points = points.to(torch.float32)
+        points = points.to(device=rotation.device, dtype=torch.float32)
     else:
-        points = torch.from_numpy(np.asarray(points).astype(np.float32))
+        points = torch.from_numpy(np.asarray(points).astype(np.float32)).to(rotation.device)
     return points @ rotation.T + translation
 
 
 def view_inputs(cam_T_world: np.ndarray, proxies, history: torch.Tensor | None = None,
-                history_config: HistoryConfig | None = None, surface=None) -> ViewInputs:
+                history_config: HistoryConfig | None = None, surface=None, device=None) -> ViewInputs:
     """The networks' inputs in the view space of cam_T_world (4, 4).
 
     proxies (P, 3) and surface (S, 3) world-space points (arrays or tensors, normalised units);
     history (P, E*A) bool camera histories of the proxies in world axes, encoded with
-    history_config (models.config.HistoryConfig) as spherical-harmonic features."""
-    rotation, translation = view_transform(cam_T_world)
+    history_config (models.config.HistoryConfig) as spherical-harmonic features. Every tensor of
+    the result is on `device` (None: the CPU), where the networks that read them are."""
+    rotation, translation = view_transform(cam_T_world, device)
     features = None
     if history is not None:
         if history_config is None:
             raise ValueError("encoding camera histories needs the history config")
-        features = encode_history(history, rotation, history_config.sh_degrees, history_config.elevation_bins,
-                                  history_config.azimuth_bins)
+        features = encode_history(history.to(rotation.device), rotation, history_config.sh_degrees,
+                                  history_config.elevation_bins, history_config.azimuth_bins)
     return ViewInputs(rotation=rotation, translation=translation, query=to_view(proxies, rotation, translation),
                       features=features,
                       surface=None if surface is None else to_view(surface, rotation, translation))

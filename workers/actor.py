@@ -80,7 +80,11 @@ class ExplorerActor:
         return True
 
 
-def remote_explorer(spec: ExplorerSpec, explorer_id: int, learner_name: str):
-    """A restartable explorer actor handle."""
-    return ray.remote(ExplorerActor).options(num_cpus=0, max_restarts=-1, max_task_retries=0,
-                                             max_concurrency=2).remote(spec, explorer_id, learner_name)
+def remote_explorer(spec: ExplorerSpec, explorer_id: int, learner_name: str, placement: dict | None = None):
+    """A restartable explorer actor handle; placement: {"num_gpus", "resources"} it asks Ray for
+    (macarons_launch.devices.placement; None: neither)."""
+    placement = placement or {}
+    return ray.remote(ExplorerActor).options(num_cpus=0, num_gpus=placement.get("num_gpus", 0),
+                                             resources=placement.get("resources") or None, max_restarts=-1,
+                                             max_task_retries=0, max_concurrency=2).remote(spec, explorer_id,
+                                                                                           learner_name)

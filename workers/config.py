@@ -11,6 +11,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
+from macarons_config.devices import parse_device
 from macarons_config.errors import ConfigError
 from macarons_contracts.tracks import TRACKS, parse_track
 from workers.margins import MarginConfig
@@ -74,6 +75,9 @@ class ExplorerConfig:
     margin: the carving margin schedule (`margin:` section).
     track: the training track (top-level `track` key, see TRACKS); `depth` is the depth
       source it implies for workers.explorer.Explorer.
+    device: where the explorer's networks, tensors and generators live: "auto" (CUDA when torch
+      sees a GPU in the explorer's process), "cpu", "cuda" or "cuda:N" (models.device); the
+      evaluation's learned planners follow it too.
     """
 
     steps: int = 100
@@ -95,6 +99,7 @@ class ExplorerConfig:
     seed: int = 0
     margin: MarginConfig = field(default_factory=MarginConfig)
     track: str = "rgb"
+    device: str = "auto"
 
     @property
     def depth(self) -> str:
@@ -134,6 +139,7 @@ class ExplorerConfig:
             seed=seed,
             margin=MarginConfig.from_dict(dict(margin or {})),
             track=parse_track(track),
+            device=parse_device(_get(d, "device", "auto"), f"{_SECTION}.device"),
         )
 
     @classmethod

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from models.depth_net import DepthNet
+from models.device import module_device
 from scenes.types import Frame
 
 
@@ -53,13 +54,15 @@ class NetworkDepth(DepthSource):
         if not sources:
             return None
         sources = sources[-self.net.cfg.num_sources:]
-        target = rgb_tensor(frame.rgb)[None]
-        source_rgb = torch.stack([rgb for rgb, _ in sources])[None]
-        source_poses = torch.from_numpy(np.stack([pose for _, pose in sources]).astype(np.float32))[None]
+        # The inputs go where the network is (a no-op on the CPU); the depth map comes back.
+        device = module_device(self.net)
+        target = rgb_tensor(frame.rgb)[None].to(device)
+        source_rgb = torch.stack([rgb for rgb, _ in sources])[None].to(device)
+        source_poses = torch.from_numpy(np.stack([pose for _, pose in sources]).astype(np.float32))[None].to(device)
         prediction = self.net(target, source_rgb,
-                              torch.from_numpy(world_T_cam.astype(np.float32))[None], source_poses,
-                              torch.from_numpy(K.astype(np.float32))[None])
-        return prediction.depth[0, 0].numpy().astype(np.float32)
+                              torch.from_numpy(world_T_cam.astype(np.float32))[None].to(device), source_poses,
+                              torch.from_numpy(K.astype(np.float32))[None].to(device))
+        return prediction.depth[0, 0].cpu().numpy().astype(np.float32)
 
 
 class GroundTruthDepth(DepthSource):

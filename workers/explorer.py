@@ -34,6 +34,7 @@ from scipy.spatial import cKDTree
 from macarons_contracts.step_record import StepRecord, Trajectory0
 from memory_store.records import TrajectoryMeta
 from models.config import NETWORK_NAMES, ModelsConfig
+from models.device import as_numpy
 from models.networks import Networks
 from scenes.camera import up_vector
 from workers.config import ExplorerConfig
@@ -352,7 +353,7 @@ def build_step_record(recon: Reconstruction, ids: RecordIds, state: StepState,
     stored = recorded.order.add(written_surface, surface.points[written_surface:surface.count])
     poses = np.stack([p.world_T_cam for p in state.perceived])
     coverage_cameras = np.concatenate([state.current[None], poses]).astype(np.float32)
-    occupancy16 = np.asarray(state.occupancy, dtype=np.float16)
+    occupancy16 = np.asarray(as_numpy(state.occupancy), dtype=np.float16)
     coverage_index = coverage_candidates(recon.proxies.points, occupancy16, coverage_cameras, recon.K, height, width,
                                          cfg.sensor_range, recon.models.coverage.occupancy_threshold)
     return StepRecord(

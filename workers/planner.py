@@ -136,8 +136,12 @@ _NETWORKS: dict = {}
 
 def planner_networks(settings: PlannerSettings, trained: bool = True) -> Networks:
     """The planner's networks, loaded (trained) or initialised (untrained, seeded) once per
-    settings and reused by every trajectory. The evaluation announces which (evaluation/task.py)."""
-    key = (trained, settings.weights if trained else None, settings.seed, repr(settings.models))
+    settings and reused by every trajectory, on explorer.device. The evaluation announces which
+    (evaluation/task.py)."""
+    from models.device import resolve_device
+
+    device = resolve_device(settings.explorer.device)
+    key = (trained, settings.weights if trained else None, settings.seed, repr(settings.models), str(device))
     if key not in _NETWORKS:
         if not trained:
             nets = Networks.fresh(settings.models, settings.seed)
@@ -145,7 +149,8 @@ def planner_networks(settings: PlannerSettings, trained: bool = True) -> Network
             raise ValueError("a trained learned policy needs a weights file (PlannerSettings.weights)")
         else:
             nets = Networks.load(settings.weights, settings.models, settings.preset)
-        _NETWORKS[key] = nets
+        # The planners fly where the explorers would (explorer.device).
+        _NETWORKS[key] = nets.to(device)
     return _NETWORKS[key]
 
 

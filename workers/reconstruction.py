@@ -100,8 +100,11 @@ class Reconstruction:
         self.models = models
         self.networks = networks
         self.depth_source = depth_source
+        # Tensors and the generator live where the networks are (explorer.device); what the
+        # memory and the carving read comes back to the CPU as numpy.
+        self.device = networks.device
         self.K = np.asarray(K, dtype=np.float64)
-        self.K_torch = torch.from_numpy(self.K.astype(np.float32))
+        self.K_torch = torch.from_numpy(self.K.astype(np.float32)).to(self.device)
         self.height, self.width = int(height), int(width)
         self.scale = box.diagonal
         self.box_minimum = box.minimum / self.scale
@@ -109,7 +112,7 @@ class Reconstruction:
         self.box_longest_side = float(np.max(box.extent) / self.scale)
         sequence = np.random.SeedSequence([int(seed), 0x5EED])
         self.rng = np.random.default_rng(sequence.spawn(1)[0])
-        self.generator = torch.Generator().manual_seed(int(sequence.generate_state(1)[0]))
+        self.generator = torch.Generator(device=self.device).manual_seed(int(sequence.generate_state(1)[0]))
         self.proxies = ProxyState(sample_proxies(self.box_minimum, self.box_maximum, config.proxies,
                                                  self.rng),
                                   models.history.elevation_bins, models.history.azimuth_bins)
@@ -139,15 +142,15 @@ class Reconstruction:
         if depth is not None:
             limit = min(self.config.sensor_range, self.depth_source.far_limit)
             usable = np.where(depth < limit, depth, 0.0).astype(np.float32)
-            depth_t = torch.from_numpy(usable)
-            rgb = rgb_tensor(frame.rgb)
+            depth_t = torch.from_numpy(usable).to(self.device)
+            rgb = rgb_tensor(frame.rgb).to(self.device)
             mask = edge_filter_mask(depth_t[None], rgb[None])[0]
-            points = sample_surface_points(depth_t, torch.from_numpy(world_T_cam.astype(np.float32)),
+            points = sample_surface_points(depth_t, torch.from_numpy(world_T_cam.astype(np.float32)).to(self.device),
                                            self.K_torch, mask, self.config.point_fraction,
-                                           self.generator).numpy()
+                                           self.generator).cpu().numpy()
             gain = self.surface.coverage_gain(points)
         if keep_as_source:
-            self.sources.append((rgb_tensor(frame.rgb), world_T_cam))
+            self.sources.append((rgb_tensor(frame.rgb).to(self.device), world_T_cam))
         perceived = Perceived(rgb=frame.rgb, world_T_cam=world_T_cam, depth=depth, usable_depth=usable,
                               points=points, gain=gain)
         self._perceived_since_decision.append(perceived)
@@ -180,10 +183,11 @@ class Reconstruction:
         view space of the camera world_T_cam (normalised); inputs by models.view_inputs, as
         replay rebuilds them."""
         inputs = view_inputs(invert_rigid(world_T_cam), self.proxies.points_torch, self.proxies.history,
-                             self.models.history, surface=self.surface.filtered())
+                             self.models.history, surface=self.surface.filtered(), device=self.device)
         surface = inputs.surface
         occupancy = self.networks.occupancy(inputs.query[None], surface[None],
-                                            torch.tensor([surface.shape[0]]), inputs.features[None])[0]
+                                            torch.tensor([surface.shape[0]], device=self.device),
+                                            inputs.features[None])[0]
         return occupancy, inputs.features
 
     @torch.no_grad()
@@ -192,16 +196,16 @@ class Reconstruction:
         """(C,) predicted coverage gains of candidate cameras (C, 4, 4) (normalised),
         all in one batched call, in the view space of world_T_cam."""
         cam_T_world = invert_rigid(world_T_cam)
-        view_T_candidates = torch.from_numpy((cam_T_world @ candidate_world_T_cam).astype(np.float32))
-        query = view_inputs(cam_T_world, self.proxies.points_torch).query
+        view_T_candidates = torch.from_numpy((cam_T_world @ candidate_world_T_cam).astype(np.float32)).to(self.device)
+        query = view_inputs(cam_T_world, self.proxies.points_torch, device=self.device).query
         result = candidate_gains(self.networks.coverage, query, occupancy, features, view_T_candidates,
                                  self.K_torch, self.height, self.width, self.generator,
                                  max_depth=self.config.sensor_range)
-        gains = result.gains.numpy().astype(np.float64)
+        gains = result.gains.cpu().numpy().astype(np.float64)
         self.last_decision = Decision(
             perceived=tuple(self._perceived_since_decision), view_world_T_cam=_frozen(world_T_cam),
             candidate_world_T_cam=_frozen(candidate_world_T_cam), gains=_frozen(gains),
-            occupancy=_frozen(occupancy.numpy()), proxy_xyz=_frozen(self.proxies.points))
+            occupancy=_frozen(occupancy.cpu().numpy()), proxy_xyz=_frozen(self.proxies.points))
         self._perceived_since_decision = []
         return gains
 

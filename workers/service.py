@@ -72,7 +72,11 @@ class ExplorerService:
         self._scenes: dict[int, object] = {}
         self.store = MemoryStore.open(spec.memory_url)
         self.writer = MemoryWriter.from_config(self.store, self.explorer_id, spec.memory)
-        networks = Networks.fresh(spec.models, spec.seed)
+        from models.device import resolve_device
+
+        # Fresh weights are drawn on the CPU (the same on every device), then moved; the
+        # learner's weights arrive as CPU tensors and load_state_dict copies them over.
+        networks = Networks.fresh(spec.models, spec.seed).to(resolve_device(spec.explorer.device))
         # The track decides the depth source: the network (rgb) or the renderer (perfect_depth).
         self.explorer = Explorer(spec.explorer, spec.models, networks, self.explorer_id, self.writer,
                                  depth=spec.explorer.depth, on_step=self._on_step)

@@ -113,6 +113,8 @@ explorer:
   occupancy_queries: 2048
   surface_capacity: 0
   seed: 0
+  # Where the explorer's networks and tensors run: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
+  device: auto
 
 # learner room: memory replay (counts per inserted step: the `replay:` group), AdamW with linear
 # warm-up per network, augmentation, the cube initialisation, weights versions and checkpoints.
@@ -129,3 +131,5 @@ learner:
   initialisation: {iterations: 50, cubes: 4, surface_points: 2000, proxies: 2000, cameras: 4, lr: 1.0e-3}
   # A weights file the networks start from instead (no cube initialisation); null: fresh.
   initial_weights: null
+  # Where the learner trains: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
+  device: auto

@@ -104,6 +104,8 @@ explorer:
   occupancy_queries: 4096
   surface_capacity: 0
   seed: 0
+  # Where the explorer's networks and tensors run: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
+  device: auto
 
 # learner room (REFERENCE): AdamW, depth lr 1e-4, occupancy/coverage 1e-4 (no pretraining),
 # 200 warm-up steps, depth batch 4 frames; replay counts per inserted step: the `replay:` group.
@@ -120,3 +122,5 @@ learner:
   initialisation: {iterations: 300, cubes: 4, surface_points: 10000, proxies: 10000, cameras: 8, lr: 1.0e-3}
   # A weights file the networks start from instead (no cube initialisation); null: fresh.
   initial_weights: null
+  # Where the learner trains: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
+  device: auto

@@ -112,6 +112,8 @@ explorer:
   occupancy_queries: 512
   surface_capacity: 0
   seed: 0
+  # Where the explorer's networks and tensors run: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
+  device: auto
 
 # learner room: memory replay (counts per inserted step: the `replay:` group), AdamW with linear
 # warm-up per network, augmentation, the cube initialisation, weights versions and checkpoints.
@@ -128,3 +130,5 @@ learner:
   initialisation: {iterations: 2, cubes: 3, surface_points: 500, proxies: 500, cameras: 3, lr: 1.0e-3}
   # A weights file the networks start from instead (no cube initialisation); null: fresh.
   initial_weights: null
+  # Where the learner trains: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
+  device: auto
