@@ -29,7 +29,7 @@ def ray_for_run(run_dir: Path, address: str | None, num_cpus: int | None, log_to
 
         before_ray = descendants(os.getpid())
     if owned and address:
-        ray.init(address=address, include_dashboard=False, configure_logging=log_to_console)
+        join_cluster(address, log_to_console)
     elif owned:
         start_local_ray(num_cpus or os.cpu_count(), configure_logging=log_to_console)
     ray_log = ray_log_file(run_dir) if owned else None
@@ -47,6 +47,29 @@ def ray_for_run(run_dir: Path, address: str | None, num_cpus: int | None, log_to
         close_ray_log(ray_log)
         if processes is not None:
             processes.remove()
+
+
+def join_cluster(address: str, log_to_console: bool) -> None:
+    """Join the cluster at `address` (host:port of its head's GCS, or "auto"). A head on the
+    loopback interface (a cluster of nodes on this machine, started with --node-ip-address=127.0.0.1)
+    is joined from 127.0.0.1 too: Ray would otherwise take this driver's node to be the
+    machine's outward address and find no raylet of the cluster there."""
+    import ray
+    from ray._private import ray_constants
+
+    host = address.rsplit(":", 1)[0] if ":" in address else address
+    if host not in (LOOPBACK, "localhost"):
+        ray.init(address=address, include_dashboard=False, configure_logging=log_to_console)
+        return
+    # As in start_local_ray: Ray replaces a loopback address (the head's and this node's) with
+    # the machine's outward one unless it holds that no cluster can form; for this join only.
+    switch = ray_constants.ENABLE_RAY_CLUSTER
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        ray.init(address=address, include_dashboard=False, configure_logging=log_to_console,
+                 _node_ip_address=LOOPBACK)
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = switch
 
 
 def close_ray_log(handler: logging.Handler | None) -> None:
