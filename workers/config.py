@@ -11,6 +11,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
+from macarons_config.devices import parse_device
 from macarons_config.errors import ConfigError
 from macarons_contracts.tracks import TRACKS, parse_track
 from workers.margins import MarginConfig
@@ -87,6 +88,9 @@ class ExplorerConfig:
     margin: the carving margin schedule (`margin:` section).
     track: the training track (top-level `track` key, see TRACKS); `depth` is the depth
       source it implies for workers.explorer.Explorer.
+    device: where the explorer's networks, tensors and generators live: "auto" (CUDA when torch
+      sees a GPU in the explorer's process), "cpu", "cuda" or "cuda:N" (models.device); the
+      evaluation's learned planners follow it too.
     """
 
     steps: int = 100
@@ -109,6 +113,7 @@ class ExplorerConfig:
     coverage_proxies: str = "frustums"
     margin: MarginConfig = field(default_factory=MarginConfig)
     track: str = "rgb"
+    device: str = "auto"
 
     @property
     def depth(self) -> str:
@@ -149,6 +154,7 @@ class ExplorerConfig:
             coverage_proxies=_coverage_proxies(d.get("coverage_proxies", "frustums")),
             margin=MarginConfig.from_dict(dict(margin or {})),
             track=parse_track(track),
+            device=parse_device(_get(d, "device", "auto"), f"{_SECTION}.device"),
         )
 
     @classmethod

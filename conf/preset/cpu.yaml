@@ -116,6 +116,8 @@ explorer:
   # frustums: the proxies the step's own cameras may draw; all: every proxy above the occupancy
   # threshold, which learner.coverage_distant_steps > 0 needs (learner/distant_cameras.py).
   coverage_proxies: frustums
+  # Where the explorer's networks and tensors run: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
+  device: auto
 
 # learner room: memory replay (counts per inserted step: the `replay:` group), AdamW with linear
 # warm-up per network, augmentation, the cube initialisation, weights versions and checkpoints.
@@ -135,3 +137,5 @@ learner:
   # Distant cameras in the coverage replay: the pose frames of steps t - K .. t + K of the item's
   # trajectory, their gains recounted against S_t (learner/distant_cameras.py); 0: the paper's main setup.
   coverage_distant_steps: 0
+  # Where the learner trains: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
+  device: auto
