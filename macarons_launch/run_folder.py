@@ -11,7 +11,8 @@ changes nothing); for a run made before that file existed, the group option's ke
 as the option sets them. A launch with `run_dir=<a folder holding a run>` and no `resume` is
 accepted only if its whole config agrees with the run's, outside the same changeable keys.
 
-Then the launch claims the folder (lock: the run folder, and the memory it writes) and
+Then the launch claims the folder (lock: the run folder, and the memory it writes: a lock file
+beside a local memory, a lease object beside one on an object store, object_lock) and
 runs its remaining checks under that lock; a refusal releases it and removes what the claim
 created (lock files, folders that did not exist), so a refused launch leaves the folder as it
 found it. Once accepted, the Ray processes a dead earlier session of the folder left running
@@ -216,6 +217,10 @@ class Claim:
                 self._make(lock.parent)
             if lock is not None:
                 self.locks.append(acquire(lock, f"memory {memory_url}", "memory.url"))
+            elif memory_url:  # on an object store: a lease object beside it
+                from macarons_launch.object_lock import acquire_object
+
+                self.locks.append(acquire_object(memory_url, f"memory {memory_url}", "memory.url"))
         except BaseException:
             self.refuse()
             raise

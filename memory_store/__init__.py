@@ -9,6 +9,7 @@ from memory_store.errors import (
     NotAStoreError,
     RecordError,
     SampleTimeout,
+    StoreAccessError,
     StoreMismatchError,
     WriterStateError,
 )
@@ -22,7 +23,8 @@ from memory_store.writer import MemoryWriter
 __all__ = [
     "ArraySpec", "Batch", "BatchIds", "CheckReport", "Codec", "DamagedStoreError", "ExplorerStats",
     "MemoryConfig", "MemorySampler", "MemoryStore", "MemoryStoreError", "MemoryWriter", "NotAStoreError",
-    "RaggedArray", "RecordError", "SampleTimeout", "SamplingKind", "Schema", "StepRecord", "StoreMismatchError",
+    "RaggedArray", "RecordError", "SampleTimeout", "SamplingKind", "Schema", "StepRecord", "StoreAccessError",
+    "StoreMismatchError",
     "StoreSettings", "TrajectoryMeta", "WriterStateError", "check", "newest_step", "read_frames",
     "read_held_step_array", "read_step", "read_step_array",
 ]

@@ -20,7 +20,7 @@ from zarr.core.sync import sync
 from zarr.storage import LocalStore
 
 from memory_store import layout
-from memory_store.errors import MemoryStoreError
+from memory_store.errors import MemoryStoreError, StoreAccessError
 from memory_store.integrity import damage_reason
 from memory_store.store import ExplorerStats, MemoryStore, StoreURL
 
@@ -28,12 +28,14 @@ from memory_store.store import ExplorerStats, MemoryStore, StoreURL
 @dataclass(frozen=True)
 class CheckReport:
     """problems: one line per inconsistency (empty when the store is sound); stats per explorer;
-    notes: harmless findings (e.g. temporary files left by a writer killed while writing a chunk)."""
+    notes: harmless findings (e.g. temporary files left by a writer killed while writing a chunk);
+    reached: False when the store's URL could not be used at all (nothing was checked)."""
 
     url: str
     problems: tuple[str, ...]
     stats: tuple[ExplorerStats, ...]
     notes: tuple[str, ...] = ()
+    reached: bool = True
 
     @property
     def ok(self) -> bool:
@@ -45,6 +47,8 @@ def check(url: StoreURL) -> CheckReport:
     problems: list[str] = []
     try:
         store = MemoryStore.open(url, read_only=True)
+    except StoreAccessError as err:
+        return CheckReport(str(url), (str(err),), (), reached=False)
     except MemoryStoreError as err:
         return CheckReport(str(url), (str(err),), ())
     settings = store.settings
@@ -97,7 +101,8 @@ def check(url: StoreURL) -> CheckReport:
 
 
 def _leftovers(store: MemoryStore) -> tuple[str, ...]:
-    """Temporary files of interrupted atomic writes (LocalStore writes *.partial, then renames)."""
+    """Temporary files of interrupted atomic writes (LocalStore writes *.partial, then renames;
+    an object store's PUT leaves nothing behind when cut)."""
     if not isinstance(store.root.store, LocalStore):
         return ()
     partial = sorted(Path(store.root.store.root).rglob("*.partial"))
@@ -224,4 +229,6 @@ def main(argv: list[str] | None = None) -> int:
     for line in report.problems:
         print(f"PROBLEM: {line}")
     print("OK" if report.ok else f"{len(report.problems)} problem(s)")
+    if not report.reached:
+        return 2
     return 0 if report.ok else 1

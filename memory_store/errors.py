@@ -41,3 +41,12 @@ class WriterStateError(MemoryStoreError, RuntimeError):
 
 class SampleTimeout(MemoryStoreError, TimeoutError):
     """The sampler could not fill a batch within its time bound (usually: nothing committed yet)."""
+
+
+class StoreAccessError(MemoryStoreError):
+    """The store's URL cannot be used: no library serves it, or its endpoint, bucket or
+    credentials refuse every request. Nothing was read or written. `url`: the URL."""
+
+    def __init__(self, url: str, reason: str):
+        super().__init__(f"cannot use the memory store at {url}: {reason}")
+        self.url = url

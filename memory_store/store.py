@@ -15,6 +15,7 @@ from zarr.storage import LocalStore
 from memory_store import layout
 from memory_store.errors import DamagedStoreError, NotAStoreError, StoreMismatchError
 from memory_store.integrity import StrictChunkStore, damage_reason
+from memory_store.remote import access_error, remote_store
 from memory_store.schema import (
     LAYOUT_VERSION,
     Schema,
@@ -30,8 +31,9 @@ def _describe(url: StoreURL) -> str:
     return str(url) if not isinstance(url, Store) else f"<{type(url).__name__}>"
 
 
-def _resolve(url: StoreURL, read_only: bool) -> Store | str:
-    """A zarr store for a URL: local paths (the default) get a LocalStore (atomic writes)."""
+def _resolve(url: StoreURL, read_only: bool) -> Store:
+    """A zarr store for a URL: local paths (the default) get a LocalStore (atomic writes),
+    other URLs an FsspecStore (memory_store/remote.py)."""
     if isinstance(url, Store):
         return url
     text = os.fspath(url)
@@ -41,7 +43,31 @@ def _resolve(url: StoreURL, read_only: bool) -> Store | str:
         # fsspec's local file system writes in place; LocalStore replaces files atomically,
         # which readers of a live store rely on.
         return LocalStore(text[len("file://"):], read_only=read_only)
-    return text
+    return remote_store(text, read_only)
+
+
+def _remote(store: Store) -> bool:
+    return not isinstance(store, LocalStore) and hasattr(store, "fs")
+
+
+def _probe(url: StoreURL, store: Store) -> bool:
+    """Whether the store holds a zarr group at its root, asking an object store once, so
+    that an endpoint, bucket or credentials that refuse requests raise StoreAccessError here
+    rather than as damage or as 'no store' further on."""
+    if not _remote(store):
+        return True
+    try:
+        return bool(zarr.core.sync.sync(store.exists("zarr.json")))
+    except Exception as err:
+        raise access_error(_describe(url), err, "reading zarr.json") from err
+
+
+def _occupied(url: StoreURL, store: Store) -> bool:
+    """Whether anything at all is stored under the store's root (an object store's prefix)."""
+    try:
+        return not zarr.core.sync.sync(store.is_empty(""))
+    except Exception as err:
+        raise access_error(_describe(url), err, "listing the prefix") from err
 
 
 class MemoryStore:
@@ -64,18 +90,21 @@ class MemoryStore:
     def create(cls, url: StoreURL, schema: Schema, settings: StoreSettings, overwrite: bool = False) -> "MemoryStore":
         """Make a new, empty store at url. Refuses a non-empty location unless overwrite."""
         store = _resolve(url, read_only=False)
+        there = NotAStoreError(f"cannot create a memory store at {_describe(url)}: something is already there "
+                               f"(open it with MemoryStore.open, or pass overwrite=True to replace it)")
+        if _remote(store) and not overwrite and _occupied(url, store):
+            raise there
+        stamp = {"layout_version": LAYOUT_VERSION, "schema": schema.to_json(), "settings": settings.to_json()}
         try:
-            root = zarr.open_group(store, mode="w" if overwrite else "w-", zarr_format=3)
+            # The stamp goes with the root's metadata: one PUT on an object store.
+            root = zarr.open_group(store, mode="w" if overwrite else "w-", zarr_format=3,
+                                   attributes={layout.STAMP_KEY: stamp})
         except (FileExistsError, zarr.errors.ContainsGroupError, zarr.errors.ContainsArrayError) as err:
-            raise NotAStoreError(
-                f"cannot create a memory store at {_describe(url)}: something is already there "
-                f"(open it with MemoryStore.open, or pass overwrite=True to replace it)"
-            ) from err
-        root.attrs[layout.STAMP_KEY] = {
-            "layout_version": LAYOUT_VERSION,
-            "schema": schema.to_json(),
-            "settings": settings.to_json(),
-        }
+            raise there from err
+        except Exception as err:
+            if not _remote(store):
+                raise
+            raise access_error(_describe(url), err, "writing zarr.json") from err
         return cls(url, root, schema, settings)
 
     @classmethod
@@ -91,6 +120,8 @@ class MemoryStore:
         store = _resolve(url, read_only=read_only)
         if isinstance(store, LocalStore) and not Path(store.root).exists():
             raise NotAStoreError(f"no memory store at {where}: the path does not exist")
+        if not _probe(url, store):
+            raise NotAStoreError(f"no memory store at {where}: no zarr group there (no zarr.json)")
         try:
             root = zarr.open_group(store, mode="r" if read_only else "r+", zarr_format=3)
             stamp = root.attrs.get(layout.STAMP_KEY)
@@ -128,7 +159,7 @@ class MemoryStore:
             if (isinstance(url, (str, Path)) and "://" not in os.fspath(url)
                     and Path(url).exists() and any(Path(url).iterdir())):
                 raise
-            return cls.create(url, schema, settings)
+            return cls.create(url, schema, settings)  # refuses an object store prefix holding anything
 
     # ---- navigation -------------------------------------------------------------------------
     def explorer_ids(self) -> list[int]:
@@ -214,8 +245,15 @@ class MemoryStore:
 
     def stored_bytes(self, prefix: str = "") -> int:
         """Bytes of every stored object under prefix (the whole store by default)."""
+        store = self.root.store
+        if _remote(store):  # one listing of the prefix, where zarr would ask for each object's size
+            where = f"{store.path}/{self._prefix}{prefix}".rstrip("/")
+            try:
+                return int(zarr.core.sync.sync(store.fs._du(where, total=True)))
+            except FileNotFoundError:
+                return 0
         try:
-            return int(zarr.core.sync.sync(self.root.store.getsize_prefix(f"{self._prefix}{prefix}")))
+            return int(zarr.core.sync.sync(store.getsize_prefix(f"{self._prefix}{prefix}")))
         except Exception:
             if isinstance(self.root.store, LocalStore):
                 base = Path(self.root.store.root) / self._prefix / prefix

@@ -50,10 +50,16 @@ def _assert_item_is_what_was_written(batch, i):
 
 
 def test_four_writer_processes_and_a_sampling_reader(tmp_path):
-    url = str(tmp_path / "memory.zarr")
+    writers_and_a_sampling_reader(str(tmp_path / "memory.zarr"), 4)
+
+
+def writers_and_a_sampling_reader(url, count, trajectories=TRAJECTORIES):
+    """`count` writer processes (sync and background in turn) fill the store at url with
+    `trajectories` each (> K: slots are reused while read) while this process samples it;
+    every item read is what was written, nothing kept is lost."""
     store = MemoryStore.create(url, tiny.SCHEMA, tiny.SETTINGS)
     ctx = mp.get_context("spawn")
-    writers = [ctx.Process(target=_writer_main, args=(url, e, TRAJECTORIES, 0.01)) for e in range(4)]
+    writers = [ctx.Process(target=_writer_main, args=(url, e, trajectories, 0.01)) for e in range(count)]
     for p in writers:
         p.start()
     sampler = MemorySampler(store, KINDS, seed=3, prefetch_depth=2, batch_timeout_s=60)
@@ -70,18 +76,18 @@ def test_four_writer_processes_and_a_sampling_reader(tmp_path):
         sampler.close()
         for p in writers:
             p.join(timeout=60)
-    assert [p.exitcode for p in writers] == [0, 0, 0, 0]
+    assert [p.exitcode for p in writers] == [0] * count
     assert checked > 0 and explorers_seen
     report = check(url)
     assert report.ok, report.problems
     K, S = tiny.SETTINGS.slots_per_explorer, tiny.SETTINGS.steps_per_trajectory
     for stats in report.stats:
         assert (stats.trajectories, stats.complete_trajectories, stats.committed_steps) == (K, K, K * S)
-        assert stats.inserted_steps == TRAJECTORIES * S  # dropped trajectories counted too
-        assert stats.newest_trajectory == TRAJECTORIES - 1
+        assert stats.inserted_steps == trajectories * S  # dropped trajectories counted too
+        assert stats.newest_trajectory == trajectories - 1
     final = MemorySampler(store, KINDS, prefetch_depth=0)
-    for explorer in range(4):  # nothing lost: every kept step of every explorer reads back exactly
-        for trajectory in range(TRAJECTORIES - K, TRAJECTORIES):
+    for explorer in range(count):  # nothing lost: every kept step of every explorer reads back exactly
+        for trajectory in range(trajectories - K, trajectories):
             for step in range(S):
                 _assert_item_is_what_was_written(final.read("step", explorer, trajectory, step), 0)
 
@@ -123,7 +129,13 @@ def _assert_committed_intact(store, explorer):
 
 
 def test_writer_killed_mid_step(tmp_path):
-    url = str(tmp_path / "memory.zarr")
+    writer_killed_mid_step(str(tmp_path / "memory.zarr"), tmp_path)
+
+
+def writer_killed_mid_step(url, tmp_path, draws=30):
+    """A writer SIGKILLed between a step's data and its commit marker: the step is invisible
+    (in `draws` batches of each kind), the earlier ones intact, and a new writer continues the
+    ring (tmp_path: its signal file)."""
     MemoryStore.create(url, tiny.SCHEMA, tiny.SETTINGS)
     ready = tmp_path / "ready"
     ctx = mp.get_context("spawn")
@@ -143,7 +155,7 @@ def test_writer_killed_mid_step(tmp_path):
     table = _assert_committed_intact(store, 0)
     assert table[1, 1:4].tolist() == [1, cut_at, 0]  # trajectory 1: cut step invisible, not complete
     sampler = MemorySampler(store, KINDS, prefetch_depth=0, seed=5)
-    for _ in range(30):
+    for _ in range(draws):
         batch = sampler.sample("step", 4)
         assert not np.any((batch.ids.trajectory == 1) & (batch.ids.step >= cut_at))
         window = sampler.sample("window", 4)
