@@ -108,5 +108,7 @@ def test_resume_continues_the_memory_on_the_object_store(s3_run):
     assert after["inserted_steps"] == before["inserted_steps"] + 2 * 2
     tables = _tables()
     assert sorted(int(t) for t in tables[0][:-1, layout.TRAJECTORY] if t >= 0) == [0, 1]
-    assert sorted(int(t) for t in tables[1][:-1, layout.TRAJECTORY] if t >= 0) == [0, 1, 2]
+    # explorer 1 began a third (its cut one counts): the ring of K = 2 slots keeps the newest two
+    assert sorted(int(t) for t in tables[1][:-1, layout.TRAJECTORY] if t >= 0) == [1, 2]
+    assert int(tables[1][-1, layout.TOTAL_TRAJECTORIES]) == 3
     assert check(URL).ok
