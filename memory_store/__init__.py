@@ -9,6 +9,7 @@ from memory_store.errors import (
     NotAStoreError,
     RecordError,
     SampleTimeout,
+    StoreAccessError,
     StoreMismatchError,
     WriterStateError,
 )
@@ -31,7 +32,8 @@ from memory_store.writer import MemoryWriter
 __all__ = [
     "ArraySpec", "Batch", "BatchIds", "CheckReport", "Codec", "DamagedStoreError", "ExplorerStats",
     "MemoryConfig", "MemorySampler", "MemoryStore", "MemoryStoreError", "MemoryWriter", "NotAStoreError",
-    "RaggedArray", "RecordError", "SampleTimeout", "SamplingKind", "Schema", "StepRecord", "StoreMismatchError",
+    "RaggedArray", "RecordError", "SampleTimeout", "SamplingKind", "Schema", "StepRecord", "StoreAccessError",
+    "StoreMismatchError",
     "StoreSettings", "TrajectoryMeta", "WriterStateError", "check", "newest_step", "read_frames",
     "read_held_step_array", "read_rows", "read_slot_array", "read_step", "read_step_array", "still_held",
 ]
