@@ -1,17 +1,20 @@
 """Typed, validated configuration of the evaluation room.
 
-Built once in launch.py from the composed Hydra config (``evaluation:``
+Built once in the launch layer from the composed config as a plain dict (``evaluation:``
 section plus the top-level ``policy`` key and ``seed``) and handed to the
-room; nothing here reads Hydra itself. Every length is a fraction of the
+room; nothing here reads Hydra. Every length is a fraction of the
 scene box diagonal, so no setting depends on a scene's units.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, Mapping
 
 from macarons_config.errors import ConfigError
+from macarons_config.readers import Section, integer, text
+from macarons_contracts.planners import LearnedPlanners
+from evaluation.learned_weights import TRAINED_POLICIES, WeightsChoice, choose_weights
 
 VARIANTS = ("visibility", "backprojection")
 POLICIES = ("random", "volumetric", "oracle", "macarons", "macarons_perfect_depth",
@@ -22,28 +25,10 @@ POLICIES = ("random", "volumetric", "oracle", "macarons", "macarons_perfect_dept
 # fresh seeded networks.
 LEARNED_POLICIES = ("macarons", "macarons_perfect_depth", "macarons_untrained",
                     "macarons_perfect_depth_untrained")
-
-
-def _number(section: str, d: Mapping[str, Any], key: str, kind, low=None, high=None,
-            low_open=False):
-    full_key = f"{section}.{key}"
-    if key not in d:
-        raise ConfigError(full_key, "is missing")
-    value = d[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(full_key, f"must be a number, got {value!r}")
-    if kind is int:
-        if float(value) != int(value):
-            raise ConfigError(full_key, f"must be an integer, got {value!r}")
-        value = int(value)
-    else:
-        value = float(value)
-    if low is not None and (value < low or (low_open and value == low)):
-        bound = ">" if low_open else ">="
-        raise ConfigError(full_key, f"must be {bound} {low}, got {value}")
-    if high is not None and value > high:
-        raise ConfigError(full_key, f"must be <= {high}, got {value}")
-    return value
+# The keys of the `evaluation:` section.
+_KEYS = ("variant", "n_points", "sensor_range", "depth_tolerance", "cover_distance", "pixel_slack", "voxel_cells",
+         "ray_stride", "steps", "n_starts", "frames_per_step", "progress", "write_trajectories", "weights",
+         "diagnostics_every", "shipped_weights")
 
 
 def parse_policies(value: Any) -> tuple[str, ...]:
@@ -154,83 +139,56 @@ class EvaluationConfig:
     write_trajectories: bool = True
     weights: str | None = None
     diagnostics_every: int = 10
-    planner: Any = None
+    planner: LearnedPlanners | None = None
     shipped_weights: str | None = None
-    weights_used: Any = None
+    weights_used: WeightsChoice | None = None
 
     @staticmethod
     def from_dict(d: Mapping[str, Any], policy: Any = None, seed: int = 0) -> "EvaluationConfig":
         """Build from the ``evaluation`` section; ``policy`` is the top-level key."""
-        section = "evaluation"
         if not isinstance(d, Mapping):
-            raise ConfigError(section, f"must be a mapping, got {type(d).__name__}")
-        known = {"variant", "n_points", "sensor_range", "depth_tolerance", "cover_distance",
-                 "pixel_slack", "voxel_cells", "ray_stride", "steps", "n_starts",
-                 "frames_per_step", "progress", "write_trajectories", "weights",
-                 "diagnostics_every", "shipped_weights"}
-        for key in d:
-            if key not in known:
-                raise ConfigError(f"{section}.{key}", f"unknown key; known: {sorted(known)}")
-        variant = d.get("variant", "visibility")
-        if variant not in VARIANTS:
-            raise ConfigError(f"{section}.variant", f"must be one of {list(VARIANTS)}, got {variant!r}")
+            raise ConfigError("evaluation", f"must be a mapping, got {type(d).__name__}")
+        d = Section(d, "evaluation", _KEYS)
         coverage = CoverageConfig(
-            variant=variant,
-            n_points=_number(section, d, "n_points", int, low=1),
-            sensor_range=_number(section, d, "sensor_range", float, low=0.0, low_open=True),
-            depth_tolerance=_number(section, d, "depth_tolerance", float, low=0.0),
-            cover_distance=_number(section, d, "cover_distance", float, low=0.0, low_open=True),
-            pixel_slack=_number(section, {"pixel_slack": d.get("pixel_slack", 1.0)},
-                                "pixel_slack", float, low=0.0),
+            variant=d.choice("variant", VARIANTS, "visibility"),
+            n_points=d.integer("n_points", minimum=1),
+            sensor_range=d.number("sensor_range", low=0.0, low_open=True),
+            depth_tolerance=d.number("depth_tolerance", low=0.0),
+            cover_distance=d.number("cover_distance", low=0.0, low_open=True),
+            pixel_slack=d.number("pixel_slack", 1.0, low=0.0),
         )
-        volumetric = VolumetricConfig(
-            cells=_number(section, d, "voxel_cells", int, low=2, high=512),
-            ray_stride=_number(section, d, "ray_stride", int, low=1),
-        )
+        volumetric = VolumetricConfig(cells=d.integer("voxel_cells", minimum=2, maximum=512),
+                                      ray_stride=d.integer("ray_stride", minimum=1))
         if policy is None:
             raise ConfigError("policy", "is missing (a name or a list of names)")
-        for key in ("progress", "write_trajectories"):
-            if key in d and not isinstance(d[key], bool):
-                raise ConfigError(f"{section}.{key}", f"must be true or false, got {d[key]!r}")
-        weights = d.get("weights")
-        if weights is not None and (not isinstance(weights, str) or not weights):
-            raise ConfigError(f"{section}.weights", f"must be a checkpoint path or null, got {weights!r}")
-        shipped = d.get("shipped_weights")
-        if shipped is not None and (not isinstance(shipped, str) or not shipped):
-            raise ConfigError(f"{section}.shipped_weights", f"must be a path or null, got {shipped!r}")
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise ConfigError("seed", f"must be an integer, got {seed!r}")
+        progress, write_trajectories = d.boolean("progress", True), d.boolean("write_trajectories", True)
+        weights = d.optional(text, "weights", what="a checkpoint path or null")
+        shipped = d.optional(text, "shipped_weights", what="a path or null")
         return EvaluationConfig(
             coverage=coverage,
             volumetric=volumetric,
-            steps=_number(section, d, "steps", int, low=1),
-            n_starts=_number(section, d, "n_starts", int, low=1),
-            frames_per_step=_number(section, d, "frames_per_step", int, low=1),
+            steps=d.integer("steps", minimum=1),
+            n_starts=d.integer("n_starts", minimum=1),
+            frames_per_step=d.integer("frames_per_step", minimum=1),
             policies=parse_policies(policy),
-            seed=seed,
-            progress=bool(d.get("progress", True)),
-            write_trajectories=bool(d.get("write_trajectories", True)),
+            seed=integer(seed, "seed"),
+            progress=progress,
+            write_trajectories=write_trajectories,
             weights=weights,
             shipped_weights=shipped,
-            diagnostics_every=_number(section, {"diagnostics_every": d.get("diagnostics_every", 10)},
-                                      "diagnostics_every", int, low=0),
+            diagnostics_every=d.integer("diagnostics_every", 10, minimum=0),
         )
 
     @staticmethod
     def from_cfg(cfg: Mapping[str, Any], planners=None) -> "EvaluationConfig":
-        """From a composed config (plain dict or DictConfig): its ``evaluation``
-        section, the top-level ``policy`` and ``seed`` keys. planners: the reader of the learned
+        """From the composed config as a plain dict: its ``evaluation`` section, the top-level
+        ``policy`` and ``seed`` keys. planners: the reader of the learned
         planners' settings, (cfg, weights, seed) -> macarons_contracts.planners.LearnedPlanners
         (the launch layer passes workers.planner.PlannerSettings.from_cfg); needed only when a
         learned policy is asked for."""
         if "evaluation" not in cfg or cfg["evaluation"] is None:
             raise ConfigError("evaluation", "section is missing (compose a preset)")
-        section = cfg["evaluation"]
-        plain = {str(key): section[key] for key in section}
-        policy = cfg.get("policy")
-        if policy is not None and not isinstance(policy, str):
-            policy = [str(name) for name in policy]
-        config = EvaluationConfig.from_dict(plain, policy=policy, seed=cfg.get("seed", 0))
+        config = EvaluationConfig.from_dict(cfg["evaluation"], policy=cfg.get("policy"), seed=cfg.get("seed", 0))
         from macarons_contracts.tracks import parse_track
 
         if parse_track(cfg.get("track", "rgb")) != "rgb":
@@ -238,10 +196,6 @@ class EvaluationConfig:
                                        "as a policy: policy=[macarons_perfect_depth,...]")
         learned = [name for name in config.policies if name in LEARNED_POLICIES]
         if learned:
-            from dataclasses import replace
-
-            from evaluation.learned_weights import TRAINED_POLICIES, choose_weights
-
             if planners is None:
                 raise ValueError(f"{learned} are learned planners: EvaluationConfig.from_cfg needs `planners`, the "
                                  f"reader of their settings (workers.planner.PlannerSettings.from_cfg)")

@@ -1,47 +1,22 @@
 """Typed, validated configuration of the learner (`learner:` section, `replay:` group, `budget`).
 
-Built once in launch.py from plain dicts; nothing here reads Hydra.
+Built once in the launch layer from plain dicts; nothing here reads Hydra.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from macarons_config.errors import ConfigError, reject_unknown, section_mapping
+from macarons_config.readers import Section, integer, number, text
 from models.config import NETWORK_NAMES
 
 NETWORKS = NETWORK_NAMES
 
 
-def _int(d: Mapping, key: str, section: str, default, minimum: int) -> int:
-    value = d.get(key, default)
-    full = f"{section}.{key}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
-        raise ConfigError(full, f"must be an integer, got {value!r}")
-    if value < minimum:
-        raise ConfigError(full, f"must be >= {minimum}, got {value}")
-    return int(value)
-
-
-def _float(d: Mapping, key: str, section: str, default, low: float = 0.0, high: float | None = None,
-           open_low: bool = False) -> float:
-    value = d.get(key, default)
-    full = f"{section}.{key}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(full, f"must be a finite number, got {value!r}")
-    if value < low or (open_low and value == low):
-        raise ConfigError(full, f"must be {'>' if open_low else '>='} {low}, got {value}")
-    if high is not None and value > high:
-        raise ConfigError(full, f"must be <= {high}, got {value}")
-    return float(value)
-
-
-def _per_network(d, section: str, default: Mapping, parse) -> dict:
-    d = section_mapping(d, section)
-    reject_unknown(d, NETWORKS, section)
-    return {name: parse(d, name, section, default[name]) for name in NETWORKS}
+def _per_network(d, section: str, default: Mapping, read, **bounds) -> dict:
+    d = Section(d, section, NETWORKS)
+    return {name: d.read(read, name, default[name], **bounds) for name in NETWORKS}
 
 
 @dataclass(frozen=True)
@@ -57,9 +32,8 @@ class ReplayConfig:
 
     @classmethod
     def from_dict(cls, d) -> "ReplayConfig":
-        d = section_mapping(d, "replay")
-        reject_unknown(d, NETWORKS, "replay")
-        return cls(**{n: _int(d, n, "replay", getattr(cls, n), 0) for n in NETWORKS})
+        d = Section(d, "replay", NETWORKS)
+        return cls(**{n: d.integer(n, getattr(cls, n), minimum=0) for n in NETWORKS})
 
     def ratio(self, name: str) -> int:
         return int(getattr(self, name))
@@ -85,15 +59,14 @@ class AugmentationConfig:
     @classmethod
     def from_dict(cls, d) -> "AugmentationConfig":
         section = "learner.augmentation"
-        d = section_mapping(d, section)
-        reject_unknown(d, ("brightness", "contrast", "saturation", "hue", "mirror_probability",
-                      "rotation_probability"), section)
-        return cls(brightness=_float(d, "brightness", section, 0.2, 0, 1),
-                   contrast=_float(d, "contrast", section, 0.2, 0, 1),
-                   saturation=_float(d, "saturation", section, 0.2, 0, 1),
-                   hue=_float(d, "hue", section, 0.1, 0, 0.5),
-                   mirror_probability=_float(d, "mirror_probability", section, 0.5, 0, 1),
-                   rotation_probability=_float(d, "rotation_probability", section, 0.5, 0, 1))
+        d = Section(d, section, ("brightness", "contrast", "saturation", "hue", "mirror_probability",
+                                 "rotation_probability"))
+        return cls(brightness=d.number("brightness", 0.2, 0, 1),
+                   contrast=d.number("contrast", 0.2, 0, 1),
+                   saturation=d.number("saturation", 0.2, 0, 1),
+                   hue=d.number("hue", 0.1, 0, 0.5),
+                   mirror_probability=d.number("mirror_probability", 0.5, 0, 1),
+                   rotation_probability=d.number("rotation_probability", 0.5, 0, 1))
 
 
 @dataclass(frozen=True)
@@ -112,14 +85,13 @@ class InitialisationConfig:
     @classmethod
     def from_dict(cls, d) -> "InitialisationConfig":
         section = "learner.initialisation"
-        d = section_mapping(d, section)
-        reject_unknown(d, ("iterations", "cubes", "surface_points", "proxies", "cameras", "lr"), section)
-        return cls(iterations=_int(d, "iterations", section, 100, 0),
-                   cubes=_int(d, "cubes", section, 4, 1),
-                   surface_points=_int(d, "surface_points", section, 2000, 16),
-                   proxies=_int(d, "proxies", section, 2000, 16),
-                   cameras=_int(d, "cameras", section, 4, 2),
-                   lr=_float(d, "lr", section, 1e-3, 0, open_low=True))
+        d = Section(d, section, ("iterations", "cubes", "surface_points", "proxies", "cameras", "lr"))
+        return cls(iterations=d.integer("iterations", 100, 0),
+                   cubes=d.integer("cubes", 4, 1),
+                   surface_points=d.integer("surface_points", 2000, 16),
+                   proxies=d.integer("proxies", 2000, 16),
+                   cameras=d.integer("cameras", 4, 2),
+                   lr=d.number("lr", 1e-3, 0, low_open=True))
 
 
 @dataclass(frozen=True)
@@ -171,33 +143,30 @@ class LearnerConfig:
         replay = ReplayConfig.from_dict(replay)
         if track == "perfect_depth":
             replay = ReplayConfig(depth=0, occupancy=replay.occupancy, coverage=replay.coverage)
-        d = section_mapping(d, section)
-        reject_unknown(d, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
-                     "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights",
-                     "coverage_distant_steps"), section)
-        initial = d.get("initial_weights")
-        if initial is not None and (not isinstance(initial, str) or not initial.strip()):
-            raise ConfigError("learner.initial_weights", f"must be a path to a weights file or null, got {initial!r}")
-        lr = _per_network(d.get("lr"), "learner.lr", {"depth": 1e-4, "occupancy": 1e-4, "coverage": 1e-4},
-                          lambda m, k, s, v: _float(m, k, s, v, 0, open_low=True))
-        batch = _per_network(d.get("batch"), "learner.batch", {"depth": 4, "occupancy": 1, "coverage": 1},
-                             lambda m, k, s, v: _int(m, k, s, v, 1))
+        d = Section(d, section, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
+                                 "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights",
+                                 "coverage_distant_steps"))
+        initial = d.optional(text, "initial_weights", what="a path to a weights file or null")
+        lr = _per_network(d.get("lr", None), "learner.lr", {"depth": 1e-4, "occupancy": 1e-4, "coverage": 1e-4},
+                          number, low=0, low_open=True)
+        batch = _per_network(d.get("batch", None), "learner.batch", {"depth": 4, "occupancy": 1, "coverage": 1},
+                             integer, minimum=1)
         return cls(replay=replay, lr=lr, batch=batch,
-                   weight_decay=_float(d, "weight_decay", section, 0.01),
-                   warmup_steps=_int(d, "warmup_steps", section, 200, 0),
-                   tolerance=_float(d, "tolerance", section, 2.0, 0, open_low=True),
-                   publish_every=_int(d, "publish_every", section, 10, 1),
-                   checkpoint_every=_int(d, "checkpoint_every", section, 100, 1),
-                   augmentation=AugmentationConfig.from_dict(d.get("augmentation")),
-                   initialisation=InitialisationConfig.from_dict(d.get("initialisation")),
-                   wait_s=_float(d, "wait_s", section, 0.05, 0, open_low=True), track=track,
+                   weight_decay=d.number("weight_decay", 0.01, 0),
+                   warmup_steps=d.integer("warmup_steps", 200, 0),
+                   tolerance=d.number("tolerance", 2.0, 0, low_open=True),
+                   publish_every=d.integer("publish_every", 10, 1),
+                   checkpoint_every=d.integer("checkpoint_every", 100, 1),
+                   augmentation=AugmentationConfig.from_dict(d.get("augmentation", None)),
+                   initialisation=InitialisationConfig.from_dict(d.get("initialisation", None)),
+                   wait_s=d.number("wait_s", 0.05, 0, low_open=True), track=track,
                    initial_weights=initial,
-                   coverage_distant_steps=_int(d, "coverage_distant_steps", section, 0, 0))
+                   coverage_distant_steps=d.integer("coverage_distant_steps", 0, 0))
 
     @classmethod
-    def from_cfg(cls, cfg: Any) -> "LearnerConfig":
-        """From the composed config (dict or DictConfig with `learner`, `replay`, `track`)."""
-        return cls.from_dict(_plain(cfg.get("learner")), _plain(cfg.get("replay")), cfg.get("track"))
+    def from_cfg(cls, cfg: Mapping[str, Any]) -> "LearnerConfig":
+        """From the composed config as a plain dict (its `learner`, `replay` and `track`)."""
+        return cls.from_dict(cfg.get("learner"), cfg.get("replay"), cfg.get("track"))
 
 
 @dataclass(frozen=True)
@@ -212,20 +181,12 @@ class BudgetConfig:
     def from_dict(cls, d) -> "BudgetConfig":
         if d is None:
             return cls()
-        d = section_mapping(d, "budget")
-        reject_unknown(d, ("trajectories", "minutes"), "budget")
-        trajectories = None if d.get("trajectories") is None else _int(d, "trajectories", "budget", 1, 1)
-        minutes = None if d.get("minutes") is None else _float(d, "minutes", "budget", 1, 0, open_low=True)
+        d = Section(d, "budget", ("trajectories", "minutes"))
+        trajectories = d.optional(integer, "trajectories", minimum=1)
+        minutes = d.optional(number, "minutes", low=0, low_open=True)
         return cls(trajectories, minutes)
 
     @property
     def unbounded(self) -> bool:
         return self.trajectories is None and self.minutes is None
 
-
-def _plain(node):
-    if node is None or isinstance(node, (dict, list, int, float, str)):
-        return node
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node

@@ -19,6 +19,8 @@ from dataclasses import asdict
 from datetime import datetime, timezone
 from pathlib import Path
 
+import yaml
+
 from macarons_config.errors import ConfigError
 from learner.checkpoint import CheckpointError, load_checkpoint
 from models.weights_file import (MAX_BYTES, NAMES, WeightsFileError, fit_problems, half_parameters,
@@ -34,14 +36,19 @@ class ExportError(ValueError):
 
 
 def run_config(checkpoint: Path, given: str | Path | None) -> tuple[Path, dict]:
-    """The run's composed config (config.yaml beside checkpoints/, unless given)."""
-    from omegaconf import OmegaConf
-
+    """The run's composed config (config.yaml beside checkpoints/, unless given), as the plain
+    dict the launch layer saved there (resolved: plain YAML, read without Hydra)."""
     path = Path(given) if given is not None else checkpoint.resolve().parent.parent / "config.yaml"
     if not path.is_file():
         raise ExportError(f"{path}: no run config there; pass --run-config <the run's config.yaml> "
                           f"(it gives the preset and models config the checkpoint was trained with)")
-    return path, OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    try:
+        plain = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ExportError(f"{path}: not a readable run config ({error})") from error
+    if not isinstance(plain, dict):
+        raise ExportError(f"{path}: a run config is a mapping, got {type(plain).__name__}")
+    return path, plain
 
 
 def export(checkpoint: str | Path, output: str | Path, config_path: str | Path | None = None,

@@ -1,3 +1,4 @@
 """Configuration plumbing shared by every room and the launch layer: the one error type for an
-invalid configuration value (errors.py). It imports nothing of the project, so any room may
-import it without depending on another room or on the launch wiring."""
+invalid configuration value (errors.py) and the typed readers of plain config values that raise
+it, naming the key (readers.py). It imports nothing of the project, so any room may import it
+without depending on another room or on the launch wiring."""

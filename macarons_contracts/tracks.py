@@ -10,14 +10,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from macarons_config.errors import ConfigError
+from macarons_config.readers import choice
 
 TRACKS = {"rgb": "network", "perfect_depth": "ground_truth"}
 
 
 def parse_track(value: Any) -> str:
     """The top-level `track` key: one of TRACKS (absent: "rgb")."""
-    value = "rgb" if value is None else value
-    if not isinstance(value, str) or value not in TRACKS:
-        raise ConfigError("track", f"must be one of {list(TRACKS)}, got {value!r}")
-    return value
+    return choice("rgb" if value is None else value, "track", TRACKS)

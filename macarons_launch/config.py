@@ -1,6 +1,7 @@
 """Hydra's side of a launch: where the project's config lives, the composed config as a plain
-dict, the job's run folder and the command line's overrides. The rooms never read Hydra: they
-get the plain dict (their from_cfg / from_dict)."""
+dict, the job's run folder and the command line's overrides. The rooms never read Hydra (nor
+import omegaconf, tests/test_room_imports.py): they get the plain dict (their from_cfg /
+from_dict)."""
 
 from __future__ import annotations
 
@@ -13,10 +14,10 @@ ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 
 
-def plain_config(node):
-    """A Hydra/OmegaConf config as plain dicts and lists (interpolations resolved); anything
-    else as given."""
-    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+def plain_config(node, resolve: bool = True):
+    """A Hydra/OmegaConf config as plain dicts and lists (interpolations resolved unless not
+    `resolve`); anything else as given. The one converter: every room gets what it returns."""
+    return OmegaConf.to_container(node, resolve=resolve) if OmegaConf.is_config(node) else node
 
 
 def run_dir_of(cfg: DictConfig) -> Path:

@@ -11,6 +11,7 @@ import os
 from omegaconf import DictConfig, OmegaConf
 
 from macarons_config.errors import ConfigError
+from macarons_config.readers import integer, optional
 from macarons_launch.config import plain_config, run_dir_of
 from macarons_launch.scene_checks import check_scene_files
 
@@ -33,12 +34,9 @@ def evaluate_task(cfg: DictConfig, overrides=None) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
-    workers = plain.get("workers")
+    workers = optional(integer, plain.get("workers"), "workers", minimum=1)
     if workers is None:
         workers = os.cpu_count() or 1           # evaluation's default: every core
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ConfigError("workers", f"must be an integer >= 1 (evaluation workers) or null (every core), "
-                                     f"got {workers!r}")
     from evaluation.task import run_task
 
     if workers == 1:

@@ -7,10 +7,17 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from macarons_config.errors import ConfigError
+from macarons_config.readers import Section, integer
 from macarons_launch.config import ROOT
 from macarons_launch.scene_checks import check_scene_files
+
+if TYPE_CHECKING:  # the rooms (torch and all) are imported when a plan is made, not with this module
+    from learner.config import BudgetConfig
+    from learner.service import LearnerSpec
+    from workers.service import ExplorerSpec
 
 
 @dataclass(frozen=True)
@@ -19,10 +26,10 @@ class SystemPlan:
 
     run_dir: Path
     memory_url: str
-    learner: object
-    explorer: object
+    learner: LearnerSpec
+    explorer: ExplorerSpec
     workers: int
-    budget: object
+    budget: BudgetConfig
     ray_address: str | None
     ray_cpus: int | None
     poll_s: float
@@ -77,13 +84,13 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
         raise ConfigError("learner.augmentation.mirror_probability",
                           f"mirroring needs an even models.history.azimuth_bins, got {models.history.azimuth_bins}")
     budget = BudgetConfig.from_dict(plain.get("budget"))
-    train = dict(plain.get("train") or {})
+    train = Section(plain.get("train"), "train")
     ray_section = _ray_section(plain)
     cpus = ray_section.get("num_cpus")
     threads = thread_counts(cpus or os.cpu_count() or 1, workers if task == "train" else 0,
                             learner_config.replay.frozen, ray_section.get("explorer_threads"),
                             ray_section.get("learner_threads"))
-    coverage, diagnostics = _ground_truth(plain, train, task, seed)
+    coverage, diagnostics = _ground_truth(plain, train.boolean("log_coverage", False), task, seed)
     ground_truth = None if coverage is None and diagnostics is None else ExplorerGroundTruth(
         coverage, diagnostics, seed, explorer.steps, explorer.sensor_range)
     url = memory.url or str(run_dir / "memory.zarr")
@@ -109,49 +116,38 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     return SystemPlan(run_dir=run_dir, memory_url=url, learner=learner_spec, explorer=explorer_spec,
                       workers=workers, budget=budget, ray_address=ray_section.get("address"), ray_cpus=cpus,
                       ray_log_to_console=ray_section.get("log_to_console", False),
-                      poll_s=float(train.get("poll_s", 0.5)), progress=bool(train.get("progress", True)),
+                      poll_s=train.number("poll_s", 0.5, low=0, low_open=True),
+                      progress=train.boolean("progress", True),
                       resumed=resumed, track=explorer.track)
 
 
 def _workers_and_seed(plain: dict, task: str) -> tuple[int, int]:
-    workers = plain.get("workers")
-    if workers is None:
-        workers = 1                      # training's default: one explorer
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < (1 if task == "train" else 0):
-        raise ConfigError("workers", f"must be an integer >= 1 (explorers to run), got {workers!r}")
-    seed = plain.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise ConfigError("seed", f"must be an integer, got {seed!r}")
-    return workers, seed
+    """workers: explorers to run (training's default: one; task=replay runs none); seed."""
+    top = Section(plain, "")
+    workers = top.optional(integer, "workers", minimum=1 if task == "train" else 0)
+    return (1 if workers is None else workers), top.integer("seed", 0)
 
 
 def _ray_section(plain: dict) -> dict:
     """The `ray` section, checked: log_to_console true or false; num_cpus and the thread counts
-    integers >= 1 or null."""
-    ray_section = dict(plain.get("ray") or {})
-    log_to_console = ray_section.get("log_to_console", False)
-    if not isinstance(log_to_console, bool):
-        raise ConfigError("ray.log_to_console", f"must be true or false, got {log_to_console!r}")
-    cpus = ray_section.get("num_cpus")
-    if cpus is not None and (isinstance(cpus, bool) or not isinstance(cpus, int) or cpus < 1):
-        raise ConfigError("ray.num_cpus", f"must be an integer >= 1 or null, got {cpus!r}")
-    for who in ("explorer", "learner"):
-        value = ray_section.get(f"{who}_threads")
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise ConfigError(f"ray.{who}_threads", f"must be an integer >= 1 or null (automatic), got {value!r}")
-    return ray_section
+    integers >= 1 or null (automatic)."""
+    ray_section = Section(plain.get("ray"), "ray")
+    ray_section.boolean("log_to_console", False)
+    for key in ("num_cpus", "explorer_threads", "learner_threads"):
+        ray_section.optional(integer, key, minimum=1)
+    return ray_section.values
 
 
-def _ground_truth(plain: dict, train: dict, task: str, seed: int):
+def _ground_truth(plain: dict, log_coverage: bool, task: str, seed: int):
     """Ground truth the explorers log, never train on: (the coverage curve's settings when
     train.log_coverage, the learning diagnostics' settings when evaluation.diagnostics_every
     asks for them), both by the evaluation's protocol; None for what is not logged."""
     from evaluation.config import EvaluationConfig
 
     evaluation = None
-    if task == "train" and (plain.get("evaluation") is not None or train.get("log_coverage", False)):
+    if task == "train" and (plain.get("evaluation") is not None or log_coverage):
         evaluation = EvaluationConfig.from_dict(plain.get("evaluation"), policy="random", seed=seed)
-    coverage = evaluation.coverage if evaluation is not None and train.get("log_coverage", False) else None
+    coverage = evaluation.coverage if evaluation is not None and log_coverage else None
     diagnostics = evaluation.diagnostics if evaluation is not None else None
     return coverage, diagnostics
 

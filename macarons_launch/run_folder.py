@@ -195,7 +195,7 @@ def _compose(overrides: list[str], resolve: bool = True) -> dict:
     else:
         with initialize_config_dir(config_dir=str(CONF), version_base=None):
             cfg = compose("config", overrides=list(overrides))
-    return OmegaConf.to_container(cfg, resolve=resolve)
+    return plain_config(cfg, resolve=resolve)
 
 
 class Claim:

@@ -6,25 +6,12 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from macarons_config.errors import ConfigError
+from macarons_config.readers import Section, text
 from memory_store.schema import COMPRESSORS, SHUFFLES, Codec
 
 _SECTION = "memory"
-
-
-def _int(d: Mapping, key: str, minimum: int, default=None) -> int:
-    value = d.get(key, default)
-    if value is None or isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{_SECTION}.{key}", f"must be an integer, got {value!r}")
-    if value < minimum:
-        raise ConfigError(f"{_SECTION}.{key}", f"must be >= {minimum}, got {value}")
-    return value
-
-
-def _float(d: Mapping, key: str, default=None) -> float:
-    value = d.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise ConfigError(f"{_SECTION}.{key}", f"must be a number > 0, got {value!r}")
-    return float(value)
+_KEYS = ("url", "slots_per_explorer", "compressor", "prefetch_depth", "batch_timeout_s", "cache_slots",
+         "background_writer", "portable")
 
 
 @dataclass(frozen=True)
@@ -53,59 +40,28 @@ class MemoryConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> "MemoryConfig":
-        d = dict(d or {})
-        known = {"url", "slots_per_explorer", "compressor", "prefetch_depth", "batch_timeout_s", "cache_slots",
-                 "background_writer", "portable"}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{_SECTION}.{unknown[0]}", f"unknown key (known: {sorted(known)})")
-        background = d.get("background_writer", True)
-        if not isinstance(background, bool):
-            raise ConfigError(f"{_SECTION}.background_writer", f"must be true or false, got {background!r}")
-        portable = d.get("portable", False)
-        if not isinstance(portable, bool):
-            raise ConfigError(f"{_SECTION}.portable", f"must be true or false, got {portable!r}")
-        url = d.get("url")
-        if url is not None and (not isinstance(url, str) or not url):
-            raise ConfigError(f"{_SECTION}.url", f"must be a non-empty string or null, got {url!r}")
+        section = Section(d, _SECTION, _KEYS)
         return cls(
-            slots_per_explorer=_int(d, "slots_per_explorer", 1, 10),
-            codec=_codec(d.get("compressor") or {}),
-            prefetch_depth=_int(d, "prefetch_depth", 0, 2),
-            batch_timeout_s=_float(d, "batch_timeout_s", 30.0),
-            cache_slots=_int(d, "cache_slots", 1, 64),
-            url=url,
-            background_writer=background,
-            portable=portable,
+            slots_per_explorer=section.integer("slots_per_explorer", 10, minimum=1),
+            codec=_codec(section.section("compressor", ("name", "level", "shuffle"))),
+            prefetch_depth=section.integer("prefetch_depth", 2, minimum=0),
+            batch_timeout_s=section.number("batch_timeout_s", 30.0, low=0, low_open=True),
+            cache_slots=section.integer("cache_slots", 64, minimum=1),
+            url=section.optional(text, "url", what="a non-empty string or null"),
+            background_writer=section.boolean("background_writer", True),
+            portable=section.boolean("portable", False),
         )
 
     @classmethod
-    def from_cfg(cls, cfg: Any) -> "MemoryConfig":
-        """From the whole composed config (an OmegaConf node or a dict with a `memory` key)."""
-        section = cfg.get("memory") if hasattr(cfg, "get") else None
-        if section is not None and not isinstance(section, Mapping):
-            from omegaconf import OmegaConf  # only when given an OmegaConf node
-
-            section = OmegaConf.to_container(section, resolve=True)
-        return cls.from_dict(section)
+    def from_cfg(cls, cfg: Mapping[str, Any]) -> "MemoryConfig":
+        """From the whole composed config as a plain dict (its `memory` section)."""
+        return cls.from_dict(cfg.get("memory"))
 
 
-def _codec(d: Mapping[str, Any]) -> Codec:
-    key = f"{_SECTION}.compressor"
-    if not isinstance(d, Mapping):
-        raise ConfigError(key, f"must be a mapping with name/level/shuffle, got {d!r}")
-    unknown = sorted(set(d) - {"name", "level", "shuffle"})
-    if unknown:
-        raise ConfigError(f"{key}.{unknown[0]}", "unknown key (known: name, level, shuffle)")
-    name = d.get("name", "blosc-zstd")
-    if name not in COMPRESSORS:
-        raise ConfigError(f"{key}.name", f"must be one of {COMPRESSORS}, got {name!r}")
-    shuffle = d.get("shuffle", "shuffle")
-    if shuffle not in SHUFFLES:
-        raise ConfigError(f"{key}.shuffle", f"must be one of {SHUFFLES}, got {shuffle!r}")
-    level = d.get("level", 3)
-    if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level <= 22:
-        raise ConfigError(f"{key}.level", f"must be an integer in 0..22, got {level!r}")
+def _codec(section: Section) -> Codec:
+    name = section.choice("name", COMPRESSORS, "blosc-zstd")
+    shuffle = section.choice("shuffle", SHUFFLES, "shuffle")
+    level = section.integer("level", 3, minimum=0, maximum=22)
     if name.startswith("blosc") and level > 9:
-        raise ConfigError(f"{key}.level", f"blosc levels are 0..9, got {level}")
+        raise ConfigError(section.key("level"), f"blosc levels are 0..9, got {level}")
     return Codec(compressor=name, level=level, shuffle=shuffle)

@@ -12,48 +12,37 @@ from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
 from macarons_config.errors import ConfigError
+from macarons_config.readers import Section, boolean, integer, integers, number, positive
 
 # The three networks, in the order every weights file, checkpoint and update count lists them.
 NETWORK_NAMES = ("depth", "occupancy", "coverage")
 
 
+def _read_field(default, value, key: str):
+    """A field's value read by the type of its default (bool, int, float, tuple of ints); a
+    string is left to the config's validate."""
+    if isinstance(default, bool):
+        return boolean(value, key)
+    if isinstance(default, int):
+        return integer(value, key)
+    if isinstance(default, float):
+        return number(value, key)
+    if isinstance(default, tuple):
+        return integers(value, key)
+    return value
+
+
 def _build(cls, d: Mapping[str, Any] | None, prefix: str):
     """Instantiate a config dataclass from a dict, rejecting unknown keys."""
-    d = dict(d or {})
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ConfigError(f"{prefix}.{unknown[0]}", f"unknown key (known: {sorted(known)})")
-    values = {}
-    for f in fields(cls):
-        if f.name not in d:
-            continue
-        value = d[f.name]
-        if isinstance(f.default, bool):
-            if not isinstance(value, bool):
-                raise ConfigError(f"{prefix}.{f.name}", f"must be a boolean, got {value!r}")
-        elif isinstance(f.default, int):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(f"{prefix}.{f.name}", f"must be an integer, got {value!r}")
-        elif isinstance(f.default, float):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"{prefix}.{f.name}", f"must be a number, got {value!r}")
-            value = float(value)
-        elif isinstance(f.default, tuple):
-            if not isinstance(value, (list, tuple)) or not all(
-                isinstance(v, int) and not isinstance(v, bool) for v in value
-            ):
-                raise ConfigError(f"{prefix}.{f.name}", f"must be a list of integers, got {value!r}")
-            value = tuple(value)
-        values[f.name] = value
+    d = Section(d, prefix, [f.name for f in fields(cls)])
+    values = {f.name: _read_field(f.default, d.get(f.name), d.key(f.name)) for f in fields(cls) if f.name in d}
     obj = cls(**values)
     obj.validate(prefix)
     return obj
 
 
-def _positive(prefix: str, name: str, value):
-    if not value > 0:
-        raise ConfigError(f"{prefix}.{name}", f"must be positive, got {value!r}")
+def _positive(prefix: str, name: str, value) -> None:
+    positive(value, f"{prefix}.{name}")
 
 
 @dataclass(frozen=True)
@@ -220,18 +209,10 @@ class ModelsConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None, prefix: str = "models"):
-        d = dict(d or {})
         parts = {"depth": DepthNetConfig, "occupancy": OccupancyNetConfig,
                  "coverage": CoverageNetConfig, "history": HistoryConfig}
-        unknown = sorted(set(d) - set(parts))
-        if unknown:
-            raise ConfigError(f"{prefix}.{unknown[0]}", f"unknown key (known: {sorted(parts)})")
-        built = {}
-        for name, part in parts.items():
-            sub = d.get(name)
-            if sub is not None and not isinstance(sub, Mapping):
-                raise ConfigError(f"{prefix}.{name}", f"must be a mapping, got {type(sub).__name__}")
-            built[name] = part.from_dict(sub, f"{prefix}.{name}")
+        d = Section(d, prefix, parts)
+        built = {name: part.from_dict(d.section(name).values, d.key(name)) for name, part in parts.items()}
         history = built["history"]
         for name in ("occupancy", "coverage"):
             if built[name].sh_degrees != history.sh_degrees:
@@ -242,11 +223,6 @@ class ModelsConfig:
         return cls(**built)
 
     @classmethod
-    def from_cfg(cls, cfg) -> "ModelsConfig":
-        """From a composed Hydra/OmegaConf root config (reads only ``models``)."""
-        try:
-            from omegaconf import OmegaConf
-            section = OmegaConf.to_container(cfg.models, resolve=True)
-        except (ImportError, ValueError, AttributeError):
-            section = dict(cfg["models"])
-        return cls.from_dict(section)
+    def from_cfg(cls, cfg: Mapping[str, Any]) -> "ModelsConfig":
+        """From the composed config as a plain dict (reads only ``models``)."""
+        return cls.from_dict(cfg.get("models"))

@@ -1,46 +1,21 @@
 """Typed, validated configuration of the scenes room.
 
 Built once from plain dicts (the `scene:` and `camera:` sections of the
-Hydra config) by launch.py; nothing here reads Hydra itself. Every length is
+composed config) by the launch layer; nothing here reads Hydra. Every length is
 a fraction of the scene box, so no setting depends on a scene's units.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from macarons_config.errors import ConfigError, reject_unknown, section_mapping
+from macarons_config.errors import ConfigError
+from macarons_config.readers import boolean, integer, number, reject_unknown, section_mapping, sequence, text
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 FAMILIES = ("castle", "temple", "village")
 UP_AXES = ("auto", "x", "y", "z")
-
-
-def _int(value, key: str, minimum: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
-        raise ConfigError(key, f"expected an integer, got {value!r}")
-    if minimum is not None and value < minimum:
-        raise ConfigError(key, f"must be >= {minimum}, got {value}")
-    return int(value)
-
-
-def _float(value, key: str, low: float | None = None, high: float | None = None,
-           low_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(key, f"expected a finite number, got {value!r}")
-    if low is not None and (value < low or (low_open and value == low)):
-        raise ConfigError(key, f"must be {'>' if low_open else '>='} {low}, got {value}")
-    if high is not None and value > high:
-        raise ConfigError(key, f"must be <= {high}, got {value}")
-    return float(value)
-
-
-def _bool(value, key: str) -> bool:
-    if not isinstance(value, bool):
-        raise ConfigError(key, f"expected true or false, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -61,11 +36,11 @@ class CameraConfig:
         reject_unknown(d, [f.name for f in fields(cls)], key)
         default = cls()
         return cls(
-            height=_int(d.get("height", default.height), f"{key}.height", 1),
-            width=_int(d.get("width", default.width), f"{key}.width", 1),
-            fov_deg=_float(d.get("fov_deg", default.fov_deg), f"{key}.fov_deg", 0.0, 179.0, low_open=True),
-            grid_poses=_int(d.get("grid_poses", default.grid_poses), f"{key}.grid_poses", 1),
-            supersample=_int(d.get("supersample", default.supersample), f"{key}.supersample", 1),
+            height=integer(d.get("height", default.height), f"{key}.height", 1),
+            width=integer(d.get("width", default.width), f"{key}.width", 1),
+            fov_deg=number(d.get("fov_deg", default.fov_deg), f"{key}.fov_deg", 0.0, 179.0, low_open=True),
+            grid_poses=integer(d.get("grid_poses", default.grid_poses), f"{key}.grid_poses", 1),
+            supersample=integer(d.get("supersample", default.supersample), f"{key}.supersample", 1),
         )
 
 
@@ -139,27 +114,27 @@ class SceneConfig:
         box = get("box")
         if box is not None:
             box = _box(box, s("box"))
-        elevations = tuple(_float(v, s("elevations_deg"), -89.0, 89.0)
-                           for v in _sequence(get("elevations_deg"), s("elevations_deg")))
+        elevations = tuple(number(v, s("elevations_deg"), -89.0, 89.0)
+                           for v in sequence(get("elevations_deg"), s("elevations_deg")))
         if not elevations or list(elevations) != sorted(set(elevations)):
             raise ConfigError(s("elevations_deg"), f"needs distinct increasing angles in [-89, 89], got {elevations}")
-        n_azimuths = _int(get("n_azimuths"), s("n_azimuths"), 1)
+        n_azimuths = integer(get("n_azimuths"), s("n_azimuths"), 1)
         grid_poses = get("grid_poses")
         if grid_poses is not None:
-            grid_poses = _int(grid_poses, s("grid_poses"), 1)
+            grid_poses = integer(grid_poses, s("grid_poses"), 1)
             check_grid_size(grid_poses, len(elevations), n_azimuths, s("grid_poses"))
         return cls(
             name=str(name), source=source, family=family, seed=seed, path=path,
-            up_axis=up_axis, ground=_bool(get("ground"), s("ground")), box=box,
+            up_axis=up_axis, ground=boolean(get("ground"), s("ground")), box=box,
             grid_poses=grid_poses, elevations_deg=elevations, n_azimuths=n_azimuths,
-            camera_box_margin=_float(get("camera_box_margin"), s("camera_box_margin"), 0.0, 10.0),
-            camera_box_top=_float(get("camera_box_top"), s("camera_box_top"), 0.0, 10.0),
-            camera_box_bottom=_float(get("camera_box_bottom"), s("camera_box_bottom"), 0.0, 1.0),
-            clearance=_float(get("clearance"), s("clearance"), 0.0, 0.5),
-            n_start_poses=_int(get("n_start_poses"), s("n_start_poses"), 1),
-            start_min_fraction=_float(get("start_min_fraction"), s("start_min_fraction"), 0.0, 1.0),
-            start_seed=_int(get("start_seed"), s("start_seed"), 0),
-            ground_extent=_float(get("ground_extent"), s("ground_extent"), 1.0, 100.0),
+            camera_box_margin=number(get("camera_box_margin"), s("camera_box_margin"), 0.0, 10.0),
+            camera_box_top=number(get("camera_box_top"), s("camera_box_top"), 0.0, 10.0),
+            camera_box_bottom=number(get("camera_box_bottom"), s("camera_box_bottom"), 0.0, 1.0),
+            clearance=number(get("clearance"), s("clearance"), 0.0, 0.5),
+            n_start_poses=integer(get("n_start_poses"), s("n_start_poses"), 1),
+            start_min_fraction=number(get("start_min_fraction"), s("start_min_fraction"), 0.0, 1.0),
+            start_seed=integer(get("start_seed"), s("start_seed"), 0),
+            ground_extent=number(get("ground_extent"), s("ground_extent"), 1.0, 100.0),
         )
 
     def with_overrides(self, **changes) -> "SceneConfig":
@@ -174,10 +149,9 @@ def _source(d: dict, key: str, root: Path) -> tuple:
         family = d["family"]
         if family not in FAMILIES:
             raise ConfigError(f"{key}.family", f"unknown scene family {family!r} (known: {', '.join(FAMILIES)})")
-        seed = _int(d.get("seed", 0), f"{key}.seed", 0)
+        seed = integer(d.get("seed", 0), f"{key}.seed", 0)
         return family, seed, "procedural", None, d.get("name") or f"{family}_{seed}"
-    if not isinstance(d["path"], str) or not d["path"]:
-        raise ConfigError(f"{key}.path", f"expected a file path, got {d['path']!r}")
+    text(d["path"], f"{key}.path", "a file path")
     resolved = Path(d["path"]).expanduser()
     if not resolved.is_absolute():
         resolved = (root / resolved).resolve()
@@ -185,18 +159,12 @@ def _source(d: dict, key: str, root: Path) -> tuple:
 
 
 def _box(value, key: str) -> tuple:
-    box = tuple(_float(v, key) for v in _sequence(value, key))
+    box = tuple(number(v, key) for v in sequence(value, key))
     if len(box) != 6:
         raise ConfigError(key, f"expected [min x, min y, min z, max x, max y, max z], got {len(box)} numbers")
     if any(box[i + 3] <= box[i] for i in range(3)):
         raise ConfigError(key, f"maximum must exceed minimum on every axis, got {box}")
     return box
-
-
-def _sequence(value, key: str) -> list:
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-        raise ConfigError(key, f"expected a list, got {value!r}")
-    return list(value)
 
 
 def check_grid_size(grid_poses: int, n_elevations: int, n_azimuths: int, key: str) -> None:
@@ -225,13 +193,13 @@ class ScenesConfig:
         settings = section_mapping(d.get("settings"), "scene.settings")
         reject_unknown(settings, [k for k in SETTING_KEYS if k not in ("up_axis", "ground")], "scene.settings")
         scenes = []
-        for i, entry in enumerate(_sequence(d.get("procedural") or [], "scene.procedural")):
+        for i, entry in enumerate(sequence(d.get("procedural") or [], "scene.procedural")):
             scenes.append(SceneConfig.from_dict(entry, f"scene.procedural[{i}]", settings, root))
         file_defaults = dict(settings)
         for k in ("up_axis", "ground"):
             if k in d:
                 file_defaults[k] = d[k]
-        for i, entry in enumerate(_sequence(d.get("files") or [], "scene.files")):
+        for i, entry in enumerate(sequence(d.get("files") or [], "scene.files")):
             entry = {"path": entry} if isinstance(entry, str) else entry
             scenes.append(SceneConfig.from_dict(entry, f"scene.files[{i}]", file_defaults, root))
         if not scenes:
@@ -247,6 +215,5 @@ class ScenesConfig:
 
     @classmethod
     def from_cfg(cls, cfg, root: Path = PROJECT_ROOT) -> "ScenesConfig":
-        """From a composed config holding `scene` and `camera` (a DictConfig or dict:
-        only mapping access is used, so this room needs no Hydra import)."""
+        """From the composed config as a plain dict (its `scene` and `camera` sections)."""
         return cls.from_dict(cfg.get("scene"), cfg.get("camera"), root)

@@ -1,6 +1,8 @@
 """Which room may import which (every import statement, those inside functions included): the
 explorers, the learner and the evaluation stand on models/, memory_store/, scenes/ and the
-contracts in macarons_contracts/, never on each other, and no room's modules import in a circle."""
+contracts in macarons_contracts/, never on each other, and no room's modules import in a circle. Only the
+launch layer (macarons_launch/, launch.py) reads Hydra: the rooms get plain dicts and never import hydra or
+omegaconf."""
 
 import ast
 from pathlib import Path
@@ -34,6 +36,21 @@ def _modules() -> dict[str, Path]:
             parts = path.relative_to(ROOT).with_suffix("").parts
             out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
     return out
+
+
+# Hydra's packages: only the launch layer imports them; it hands every room plain dicts.
+HYDRA = ("hydra", "omegaconf")
+
+
+def _imported_names(path: Path) -> set[str]:
+    """Every module name an import statement of the file names (relative imports as written)."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names.add(node.module)
+    return names
 
 
 def _imports(module: str, path: Path, modules) -> set[str]:
@@ -88,3 +105,13 @@ def test_no_module_of_the_rooms_imports_in_a_circle(graph):
         if module not in state:
             visit(module, [module])
     assert not circles, circles
+
+
+def test_no_room_imports_hydra_or_omegaconf():
+    modules = _modules()
+    wrong = sorted(f"{module} imports {name}" for module, path in modules.items()
+                   if module.split(".")[0] != "macarons_launch"
+                   for name in _imported_names(path) if name.split(".")[0] in HYDRA)
+    assert not wrong, wrong
+    # The check finds what it looks for: the launch layer does import omegaconf.
+    assert any(name.split(".")[0] == "omegaconf" for name in _imported_names(modules["macarons_launch.config"]))

@@ -1,57 +1,24 @@
 """Typed, validated configuration of the explorer room (`explorer:` and `margin:` sections).
 
-Built once in launch.py from plain dicts; nothing here reads Hydra. Every length
+Built once in the launch layer from plain dicts; nothing here reads Hydra. Every length
 is a fraction of the scene box diagonal (the project's unit), so no setting
 depends on a scene's units.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
 from macarons_config.errors import ConfigError
+from macarons_config.readers import Section, fraction, positive
 from macarons_contracts.tracks import TRACKS, parse_track
 from workers.margins import MarginConfig
 
 _SECTION = "explorer"
 
 
-def _get(d: Mapping, key: str, default):
-    return d[key] if key in d else default
-
-
-def _int(d: Mapping, key: str, default: int, minimum: int) -> int:
-    value = _get(d, key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
-        raise ConfigError(f"{_SECTION}.{key}", f"must be an integer, got {value!r}")
-    if value < minimum:
-        raise ConfigError(f"{_SECTION}.{key}", f"must be >= {minimum}, got {value}")
-    return int(value)
-
-
-def _fraction(d: Mapping, key: str, default: float, low_open: bool = True, high: float | None = 1.0,
-              allow_zero: bool = False) -> float:
-    value = _get(d, key, default)
-    full = f"{_SECTION}.{key}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(full, f"must be a finite number, got {value!r}")
-    value = float(value)
-    if value < 0 or (value == 0 and not allow_zero):
-        raise ConfigError(full, f"must be {'>= 0' if allow_zero else '> 0'}, got {value}")
-    if high is not None and value > high:
-        raise ConfigError(full, f"must be <= {high}, got {value}")
-    return value
-
-
 COVERAGE_PROXIES = ("frustums", "all")
-
-
-def _coverage_proxies(value: Any) -> str:
-    if value not in COVERAGE_PROXIES:
-        raise ConfigError(f"{_SECTION}.coverage_proxies", f"must be one of {list(COVERAGE_PROXIES)}, got {value!r}")
-    return str(value)
 
 
 @dataclass(frozen=True)
@@ -118,57 +85,37 @@ class ExplorerConfig:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None, margin: Mapping[str, Any] | None = None,
                   track: Any = "rgb") -> "ExplorerConfig":
-        d = dict(d or {})
-        known = {f for f in cls.__dataclass_fields__ if f not in ("margin", "track")}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{_SECTION}.{unknown[0]}", f"unknown key (known: {sorted(known)})")
-        if margin is not None and not isinstance(margin, Mapping):
-            raise ConfigError("margin", f"must be a mapping, got {type(margin).__name__}")
-        seed = _get(d, "seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise ConfigError(f"{_SECTION}.seed", f"must be an integer, got {seed!r}")
+        d = Section(d, _SECTION, [f for f in cls.__dataclass_fields__ if f not in ("margin", "track")])
         return cls(
-            steps=_int(d, "steps", 100, 1),
-            frames_per_step=_int(d, "frames_per_step", 4, 1),
-            initial_frames=_int(d, "initial_frames", 2, 1),
-            proxies=_int(d, "proxies", 100000, 1),
-            carving_tolerance=_fraction(d, "carving_tolerance", 0.05, allow_zero=True),
-            carving_threshold=_fraction(d, "carving_threshold", 0.95),
-            history_tolerance=_fraction(d, "history_tolerance", 0.05, allow_zero=True),
-            point_fraction=_fraction(d, "point_fraction", 0.05),
-            epsilon=_fraction(d, "epsilon", 0.01),
-            cells=_int(d, "cells", 100, 1),
-            cell_capacity=_int(d, "cell_capacity", 1000, 1),
-            refill_points=_int(d, "refill_points", 1000, 1),
-            refill_every=_int(d, "refill_every", 20, 1),
-            sensor_range=_fraction(d, "sensor_range", 1.0, high=None),
-            occupancy_queries=_int(d, "occupancy_queries", 4096, 1),
-            surface_capacity=_int(d, "surface_capacity", 0, 0),
-            seed=seed,
-            coverage_proxies=_coverage_proxies(d.get("coverage_proxies", "frustums")),
-            margin=MarginConfig.from_dict(dict(margin or {})),
+            steps=d.integer("steps", 100, 1),
+            frames_per_step=d.integer("frames_per_step", 4, 1),
+            initial_frames=d.integer("initial_frames", 2, 1),
+            proxies=d.integer("proxies", 100000, 1),
+            carving_tolerance=d.read(fraction, "carving_tolerance", 0.05),
+            carving_threshold=d.read(fraction, "carving_threshold", 0.95, allow_zero=False),
+            history_tolerance=d.read(fraction, "history_tolerance", 0.05),
+            point_fraction=d.read(fraction, "point_fraction", 0.05, allow_zero=False),
+            epsilon=d.read(fraction, "epsilon", 0.01, allow_zero=False),
+            cells=d.integer("cells", 100, 1),
+            cell_capacity=d.integer("cell_capacity", 1000, 1),
+            refill_points=d.integer("refill_points", 1000, 1),
+            refill_every=d.integer("refill_every", 20, 1),
+            sensor_range=d.read(positive, "sensor_range", 1.0),
+            occupancy_queries=d.integer("occupancy_queries", 4096, 1),
+            surface_capacity=d.integer("surface_capacity", 0, 0),
+            seed=d.integer("seed", 0),
+            coverage_proxies=d.choice("coverage_proxies", COVERAGE_PROXIES, "frustums"),
+            margin=MarginConfig.from_dict(margin),
             track=parse_track(track),
         )
 
     @classmethod
-    def from_cfg(cls, cfg: Any) -> "ExplorerConfig":
-        """From a composed config (plain dict or OmegaConf): its `explorer` and `margin` sections
-        and the top-level `track`."""
-        def plain(node):
-            if node is None or isinstance(node, dict):
-                return node
-            try:
-                from omegaconf import OmegaConf
-                if OmegaConf.is_config(node):
-                    return OmegaConf.to_container(node, resolve=True)
-            except ImportError:
-                pass
-            return dict(node)
-
+    def from_cfg(cls, cfg: Mapping[str, Any]) -> "ExplorerConfig":
+        """From the composed config as a plain dict: its `explorer` and `margin` sections and the
+        top-level `track`."""
         if cfg.get("explorer") is None:
             raise ConfigError(_SECTION, "section is missing (compose a preset)")
-        return cls.from_dict(plain(cfg.get("explorer")), plain(cfg.get("margin")), cfg.get("track"))
+        return cls.from_dict(cfg.get("explorer"), cfg.get("margin"), cfg.get("track"))
 
     def as_dict(self) -> dict:
         return asdict(self)

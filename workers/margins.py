@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 from macarons_config.errors import ConfigError
+from macarons_config.readers import Section
 
 SCHEDULES = ("arctan", "linear", "constant")
 
@@ -44,12 +45,14 @@ class MarginConfig:
             raise ConfigError("margin.sharpness", f"must be > 0, got {self.sharpness}")
 
     @classmethod
-    def from_dict(cls, values: dict) -> "MarginConfig":
-        known = {"schedule", "start_fraction", "end_fraction", "sharpness"}
-        unknown = set(values) - known
-        if unknown:
-            raise ConfigError(f"margin.{sorted(unknown)[0]}", "unknown key")
-        return cls(**values)
+    def from_dict(cls, values) -> "MarginConfig":
+        """From the `margin:` section (None: the defaults); each key typed by the shared readers,
+        the relations between them checked by __post_init__."""
+        d = Section(values, "margin", ("schedule", "start_fraction", "end_fraction", "sharpness"))
+        return cls(schedule=d.choice("schedule", SCHEDULES, cls.schedule),
+                   start_fraction=d.number("start_fraction", cls.start_fraction, 0),
+                   end_fraction=d.number("end_fraction", cls.end_fraction, 0),
+                   sharpness=d.number("sharpness", cls.sharpness, 0, low_open=True))
 
 
 def schedule_fraction(config: MarginConfig, step: int, n_steps: int) -> float:

@@ -48,11 +48,11 @@ def test_bad_policy_names_the_policy_key(policy, message):
     ("voxel_cells", 1000, "must be <= 512"),
     ("variant", "exact", "must be one of"),
     ("progress", "yes", "true or false"),
-    ("frames_per_step", True, "must be a number"),
+    ("frames_per_step", True, "must be an integer"),
     ("sensor_rnage", 1.0, "unknown key"),
     ("diagnostics_every", -1, "must be >= 0"),
     ("diagnostics_every", 2.5, "must be an integer"),
-    ("diagnostics_every", "often", "must be a number"),
+    ("diagnostics_every", "often", "must be an integer"),
 ])
 def test_bad_values_name_their_key(key, value, message):
     with pytest.raises(ConfigError, match=message) as error:

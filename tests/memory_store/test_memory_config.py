@@ -21,11 +21,13 @@ def test_presets_build(preset, slots):
     assert config.portable is False
 
 
-def test_from_omegaconf_node():
+def test_from_a_hydra_node_made_plain_by_the_launch_layer():
     from omegaconf import OmegaConf
 
+    from macarons_launch.config import plain_config
+
     cfg = OmegaConf.create({"memory": {"slots_per_explorer": 3, "compressor": {"name": "zstd", "level": 9}}})
-    config = MemoryConfig.from_cfg(cfg)
+    config = MemoryConfig.from_cfg(plain_config(cfg))
     assert config.slots_per_explorer == 3 and config.codec.compressor == "zstd" and config.codec.level == 9
 
 

@@ -81,8 +81,11 @@ def test_shapes_and_dtypes_for_every_preset(name):
 
 def test_from_cfg_reads_the_models_section_of_a_composed_config():
     from omegaconf import OmegaConf
+
+    from macarons_launch.config import plain_config
+
     document = OmegaConf.load(PRESETS / "cpu.yaml")
-    cfg = ModelsConfig.from_cfg(document)
+    cfg = ModelsConfig.from_cfg(plain_config(document))
     assert cfg.depth.num_planes == document.models.depth.num_planes
     assert cfg.depth.decoder_channels == tuple(document.models.depth.decoder_channels)
     assert cfg.history.num_coefficients == 64

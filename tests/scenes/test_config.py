@@ -80,13 +80,15 @@ def test_missing_file_in_config_names_the_file(tmp_path):
 def test_hydra_scene_groups_compose_with_every_preset(preset, size, group, tmp_path, monkeypatch):
     from hydra import compose, initialize_config_dir
 
+    from macarons_launch.config import plain_config
+
     monkeypatch.chdir(tmp_path)  # paths must not depend on the working directory
     overrides = [f"preset={preset}", f"scene={group}"]
     if group == "files":
         overrides.append("scene.files=[meshes/a.obj,/data/b.ply]")
     with initialize_config_dir(config_dir=str(PROJECT_ROOT / "conf"), version_base=None):
         cfg = compose("config", overrides=overrides)
-    config = ScenesConfig.from_cfg(cfg)
+    config = ScenesConfig.from_cfg(plain_config(cfg))
     assert (config.camera.height, config.camera.width, config.camera.fov_deg) == (*size, 60.0)
     if group == "procedural":
         assert {s.family for s in config.scenes} == {"castle", "temple", "village"}

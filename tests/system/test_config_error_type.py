@@ -3,7 +3,8 @@
 import pytest
 from omegaconf import OmegaConf
 
-from macarons_config.errors import ConfigError, reject_unknown, section_mapping
+from macarons_config.errors import ConfigError
+from macarons_config.readers import reject_unknown, section_mapping
 from learner.config import AugmentationConfig
 from scenes.config import CameraConfig
 

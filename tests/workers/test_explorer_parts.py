@@ -94,11 +94,12 @@ def test_presets_and_margin_group_compose(preset, margin):
     from hydra import compose, initialize_config_dir
 
     from explorer_fixtures import ROOT
+    from macarons_launch.config import plain_config
     from workers.margins import carving_margin
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         cfg = compose("config", overrides=[f"preset={preset}", f"margin={margin}"])
-    config = ExplorerConfig.from_cfg(cfg)
+    config = ExplorerConfig.from_cfg(plain_config(cfg))
     assert config.margin.schedule == margin
     margins = [carving_margin(config.margin, s, config.steps, 2.0) for s in range(config.steps)]
     assert np.all(np.diff(margins) >= -1e-12)
