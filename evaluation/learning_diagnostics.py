@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 
+from macarons_contracts.ground_truth import TrajectoryObserver
 from evaluation.coverage import CoverageTracker
 from evaluation.learning_metrics import accuracy, auroc, depth_abs_rel, depth_delta1, depth_valid, spearman
 
@@ -66,7 +67,7 @@ def _defined(value: float) -> float | None:
     return float(value) if np.isfinite(value) else None
 
 
-class TrajectoryDiagnostics:
+class TrajectoryDiagnostics(TrajectoryObserver):
     """Accumulates one trajectory's diagnostics.
 
     scene: the Scene flown (its renders' depth and mask, Scene.inside, render_pose of the

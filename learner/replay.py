@@ -20,6 +20,7 @@ from learner.config import AugmentationConfig
 from memory_store.batch import Batch, SamplingKind
 from models.camera_history import unpack_history
 from models.candidate_gains import candidate_gains
+from models.config import ModelsConfig
 from models.cost_volume import plane_depths
 from models.coverage_net import coverage_loss
 from models.depth_hints import plane_sweep_hint
@@ -41,7 +42,7 @@ class ReplaySettings:
     K: np.ndarray
     sources: int
     sensor_range: float
-    models: object
+    models: ModelsConfig
     augmentation: AugmentationConfig | None
     distant_steps: int = 0
     epsilon: float = 0.02

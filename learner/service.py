@@ -18,6 +18,7 @@ from learner.checkpoint import LATEST
 from learner.config import NETWORKS, LearnerConfig
 from learner.learner import Learner, UpdateResult
 from learner.replay import ReplaySettings, sampling_kinds
+from memory_store.config import MemoryConfig
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,7 @@ class LearnerSpec:
 
     config: LearnerConfig
     settings: ReplaySettings
-    memory: object
+    memory: MemoryConfig
     memory_url: str
     run_dir: str
     seed: int = 0

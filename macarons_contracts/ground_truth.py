@@ -12,12 +12,40 @@ from abc import ABC, abstractmethod
 from typing import Any
 
 
+class TrajectoryObserver(ABC):
+    """What an explorer shows one trajectory to (its learning diagnostics,
+    evaluation.learning_diagnostics.TrajectoryDiagnostics): the rendered frames and what was
+    perceived of them, each pose frame, each scoring of candidates. Nothing it computes flows back
+    into the trajectory."""
+
+    @abstractmethod
+    def frames(self, frames: Any, perceived: Any) -> None:
+        """Frames the explorer rendered (scenes.types.Frame) and what it perceived of them, in order."""
+
+    @abstractmethod
+    def add_pose_frame(self, frame: Any) -> None:
+        """The trajectory reached a pose; `frame` is that pose's frame."""
+
+    @abstractmethod
+    def decision(self, step: int, decision: Any, candidates: Any) -> None:
+        """One scoring of candidates (workers.reconstruction.Decision) of NBV step `step`;
+        candidates: their pose indices, in the order of decision.gains."""
+
+    @abstractmethod
+    def values(self) -> dict:
+        """The values measured so far (cheap: a live display asks for them)."""
+
+    @abstractmethod
+    def summary(self) -> dict:
+        """What the trajectory's summary records of them."""
+
+
 class GroundTruthLog(ABC):
     """Asked before each trajectory for its learning diagnostics, and after it for what its
     summary gains."""
 
     @abstractmethod
-    def diagnostics(self, scene: Any, scene_index: int) -> Any:
+    def diagnostics(self, scene: Any, scene_index: int) -> TrajectoryObserver | None:
         """The learning diagnostics of the next trajectory on `scene` (index `scene_index` in the
         run's scene list): an observer the explorer shows its frames and decisions to
         (workers.explorer.Explorer.run(diagnostics=...)), or None when they are off."""

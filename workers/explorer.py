@@ -29,13 +29,16 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 from scipy.spatial import cKDTree
 
+from macarons_contracts.ground_truth import TrajectoryObserver
 from macarons_contracts.step_record import StepRecord, Trajectory0
 from memory_store.records import TrajectoryMeta
 from models.config import NETWORK_NAMES, ModelsConfig
 from models.networks import Networks
 from scenes.camera import up_vector
+from scenes.scene import Scene
 from workers.config import ExplorerConfig
 from workers.depth_source import DepthSource, GroundTruthDepth, NetworkDepth
 from workers.margins import carving_margin
@@ -96,8 +99,8 @@ class StepState:
     inputs_surface: int
     inputs_filtered: int
     history_packed: np.ndarray
-    occupancy: object = None
-    features: object = None
+    occupancy: torch.Tensor | None = None
+    features: torch.Tensor | None = None
     target: int = -1
     flight: np.ndarray | None = None
     perceived: list = field(default_factory=list)
@@ -113,13 +116,13 @@ class Cursor:
     random numbers, the camera (pose index and the world_T_cam of its last frame), the poses
     visited, the records built and what they hold, the phase timings, and the step being built."""
 
-    scene: object
+    scene: Scene
     recon: Reconstruction
     rng: np.random.Generator
     trajectory: int
     pose: int
     recorded: RecordedSurface
-    diagnostics: object = None
+    diagnostics: TrajectoryObserver | None = None
     current: np.ndarray | None = None
     start: Trajectory0 | None = None
     step: StepState | None = None

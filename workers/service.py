@@ -21,6 +21,10 @@ import numpy as np
 import torch
 
 from macarons_contracts.ground_truth import GroundTruthLog
+from memory_store.config import MemoryConfig
+from models.config import ModelsConfig
+from scenes.config import ScenesConfig
+from workers.config import ExplorerConfig
 
 
 @dataclass(frozen=True)
@@ -33,10 +37,10 @@ class ExplorerSpec:
     the process; profile_dir: where the actor writes a cProfile of each run() (None: no
     profile)."""
 
-    explorer: object
-    models: object
-    memory: object
-    scenes: object
+    explorer: ExplorerConfig
+    models: ModelsConfig
+    memory: MemoryConfig
+    scenes: ScenesConfig
     memory_url: str
     run_dir: str
     workers: int
