@@ -8,7 +8,7 @@ RGB, network-like depth, its records; see that script). "no checksum" is this la
 layout.checksum() giving no codec, for this measurement only: this code never writes such a
 store (both variants keep every chunk, zeros too, and read through the strict store).
 - write: MemoryWriter (synchronous), begin_trajectory + every write_step + end_trajectory;
-- check: `python -m memory_store.check`'s walk (memory_store.check): every chunk under the
+- check: `python -m memory_store.check`'s walk (memory_store.check.check_store): every chunk under the
   committed steps read one by one, decoded and verified;
 - read, sampled: `--batches` batches of each of the learner's sampling kinds (cpu preset batch
   sizes) from the first repeat's two stores, built in the caller (no prefetch, no newest items),
@@ -36,7 +36,8 @@ from zarr.core.buffer import default_buffer_prototype
 
 from bench_memory import fly, preset, tree_bytes, write_trajectory
 from learner.replay import sampling_kinds
-from memory_store import MemorySampler, MemoryStore, check, layout
+from memory_store import MemorySampler, MemoryStore, layout
+from memory_store.check import check_store
 from macarons_contracts.step_record import explorer_schema, macarons_store_settings
 
 VARIANTS = ("crc32c", "no checksum")
@@ -107,7 +108,7 @@ def main(argv=None):
                     for what, work in (
                             ("write", lambda url=url: write_trajectory(MemoryStore.create(url, schema, settings),
                                                                        start, records)),
-                            ("check", lambda url=url: check(url))):
+                            ("check", lambda url=url: check_store(url))):
                         t0, c0 = time.perf_counter(), time.process_time()
                         result = work()
                         times[variant][what].append(time.perf_counter() - t0)

@@ -36,7 +36,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from memory_store.records import StepRecord as MemoryStepRecord
+from memory_store.records import StepArrays
 from memory_store.schema import ArraySpec, Codec, Schema, StoreSettings
 
 # 2: slot array "up"; 3: query_history (Q) and the coverage rows replace the (P,) occupancy
@@ -100,9 +100,9 @@ class StepRecord:
     coverage_occupancy: np.ndarray
     coverage_history: np.ndarray
 
-    def to_memory(self) -> MemoryStepRecord:
-        """The memory store's generic record (frames / row / append arrays)."""
-        return MemoryStepRecord(
+    def to_memory(self) -> StepArrays:
+        """The memory store's generic record of this step (its named frame / row / append arrays)."""
+        return StepArrays(
             explorer_id=int(self.explorer_id), trajectory=int(self.trajectory), step=int(self.step),
             weights_version=int(self.weights_version),
             frames={name: getattr(self, name) for name in FRAME_FIELDS},
@@ -111,7 +111,7 @@ class StepRecord:
         )
 
     @classmethod
-    def from_memory(cls, record: MemoryStepRecord) -> "StepRecord":
+    def from_memory(cls, record: StepArrays) -> "StepRecord":
         values = {**record.frames, **record.row, **record.append}
         missing = [f.name for f in fields(cls) if f.name not in values and f.name not in ID_FIELDS]
         if missing:

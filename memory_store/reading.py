@@ -15,7 +15,7 @@ import numpy as np
 from memory_store import layout
 from memory_store.errors import DamagedStoreError
 from memory_store.integrity import DAMAGE_ERRORS, damage_reason
-from memory_store.records import StepRecord
+from memory_store.records import StepArrays
 from memory_store.store import MemoryStore
 
 
@@ -115,7 +115,7 @@ def read_slot_array(store: MemoryStore, explorer_id: int, slot: int, name: str) 
     return _read(store, f"{_prefix(explorer_id, slot)}/{name}", ...)
 
 
-def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> StepRecord:
+def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> StepArrays:
     """A committed step as the record that wrote it: its n frames, its step rows and the rows
     it appended (IndexError if the step is not committed)."""
     schema, settings = store.schema, store.settings
@@ -143,7 +143,7 @@ def read_step(store: MemoryStore, explorer_id: int, slot: int, step: int) -> Ste
         selection = step if members[0].kind == "step" else rows_of(members[0])
         packed = _read(store, f"{prefix}/{layout.pack_name(pack)}", selection)
         values[members[0].kind].update(layout.unpack_rows(schema, pack, packed))
-    return StepRecord(explorer_id=int(ids[layout.STEP_EXPLORER]), trajectory=int(ids[layout.STEP_TRAJECTORY]),
+    return StepArrays(explorer_id=int(ids[layout.STEP_EXPLORER]), trajectory=int(ids[layout.STEP_TRAJECTORY]),
                       step=int(ids[layout.STEP_INDEX]), weights_version=int(ids[layout.STEP_WEIGHTS]),
                       frames=values["frame"], row=values["step"], append=values["append"])
 

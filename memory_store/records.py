@@ -25,8 +25,11 @@ class TrajectoryMeta:
 
 
 @dataclass(frozen=True)
-class StepRecord:
-    """Everything one NBV step adds to a trajectory (n = frames_per_step).
+class StepArrays:
+    """Everything one NBV step adds to a trajectory (n = frames_per_step), as the store's generic
+    named arrays: what MemoryWriter writes and memory_store.read_step gives back. The store knows
+    no field of MACARONS; the MACARONS step contract (macarons_contracts.step_record.StepRecord,
+    its fields named and shaped) converts to and from this record (to_memory / from_memory).
 
     explorer_id, trajectory, step (0-based), weights_version: who wrote it, with which weights.
     frames: name -> (n, *row_shape) for every array of kind "frame" (frames s*n+1 .. (s+1)*n).

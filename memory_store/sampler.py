@@ -10,8 +10,6 @@ import zlib
 from typing import Mapping
 
 import numpy as np
-import zarr
-from zarr.core.sync import sync
 
 from memory_store import layout
 from memory_store.batch import (
@@ -69,7 +67,6 @@ class MemorySampler:
         self._validate_kinds()
         self._lock = threading.Lock()
         self._reader = ItemReader(store, cache_slots)
-        self._commit_arrays: dict[int, zarr.Array] = {}
         self._rngs: dict[tuple[str, int], np.random.Generator] = {}
         # (kind, explorer) -> ((slot, generation, index), data) of the newest item last read:
         # several updates in a row between two commits read it once.
@@ -279,32 +276,18 @@ class MemorySampler:
                                      f"{array!r} is {spec.kind!r}")
 
     def _explorer_ids(self) -> list[int]:
+        """The store's explorers, listed again at most once a second."""
         now = time.monotonic()
         if now - self._explorers_listed_at > 1.0:
-            store = self.store.root.store
-            prefix = self.store.root.path
-
-            async def names():
-                return [n async for n in store.list_dir(prefix)]
-
-            ids = [layout.parse_explorer_name(n) for n in sync(names())]
-            self._explorers = sorted(i for i in ids if i is not None)
+            self._explorers = self.store.explorer_ids()
             self._explorers_listed_at = now
         return self._explorers
 
     def _read_commit_table(self, explorer: int) -> np.ndarray | None:
-        """The explorer's commit table, or None while its writer is still creating it."""
-        if explorer not in self._commit_arrays:
-            path = f"{layout.explorer_name(explorer)}/{layout.COMMIT}"
-            prefix = f"{self.store.root.path}/" if self.store.root.path else ""
-            if not sync(self.store.root.store.exists(f"{prefix}{path}/zarr.json")):
-                return None
-            self._commit_arrays[explorer] = self.store.open_array(path)
-        array = self._commit_arrays[explorer]
-        try:
-            return array[...]
-        except Exception as err:  # nothing of the explorer can be told apart then: stop, naming the file
-            raise self.store.unreadable(array, f"{layout.explorer_name(explorer)}/{layout.COMMIT}", err) from err
+        """The explorer's commit table, or None while its writer is still creating it; an
+        unreadable one stops the sampler, naming the file (nothing of the explorer can be told
+        apart then)."""
+        return self.store.read_commit_table(explorer, missing_ok=True)
 
     def _assemble(self, kind_name: str, kind: SamplingKind, accepted: list) -> Batch:
         schema = self.store.schema

@@ -58,6 +58,9 @@ class MemoryStore:
         # Reads go through it: a chunk missing under committed rows raises instead of
         # reading as zeros (memory_store/integrity.py).
         self._strict = StrictChunkStore(root.store)
+        # The commit tables, opened once each (their metadata never changes): a sampler reads
+        # them before and after every batch.
+        self._commit_arrays: dict[int, zarr.Array] = {}
 
     # ---- creation and opening -------------------------------------------------------------
     @classmethod
@@ -132,13 +135,14 @@ class MemoryStore:
 
     # ---- navigation -------------------------------------------------------------------------
     def explorer_ids(self) -> list[int]:
-        """Explorers that have a group in the store, sorted."""
-        ids = []
-        for name in self.root.group_keys():
-            explorer = layout.parse_explorer_name(name)
-            if explorer is not None:
-                ids.append(explorer)
-        return sorted(ids)
+        """Explorers that have a group in the store, sorted. One listing of the root, no
+        metadata read: cheap to poll, and a group a writer is creating right now is listed
+        (read_commit_table(missing_ok=True) tells it has no commit table yet)."""
+        async def names():
+            return [name async for name in self.root.store.list_dir(self.root.path)]
+
+        ids = (layout.parse_explorer_name(name) for name in zarr.core.sync.sync(names()))
+        return sorted(i for i in ids if i is not None)
 
     def explorer_group(self, explorer_id: int) -> zarr.Group:
         name = layout.explorer_name(explorer_id)
@@ -179,11 +183,16 @@ class MemoryStore:
             f"memory store at {_describe(self.url)} is damaged: {array_path} cannot be read: "
             f"{damage_reason(error, key)} (file {self.location(f'{array_path}/{key}')})")
 
-    def read_commit_table(self, explorer_id: int) -> np.ndarray:
+    def read_commit_table(self, explorer_id: int, missing_ok: bool = False) -> np.ndarray | None:
         """(K + 1, 5) int64: the commit markers of one explorer's K slots (never-used slots have
-        trajectory -1), then its totals row (see layout)."""
+        trajectory -1), then its totals row (see layout). missing_ok: None while the explorer's
+        writer has not created it yet (else that raises DamagedStoreError)."""
         path = f"{layout.explorer_name(explorer_id)}/{layout.COMMIT}"
-        array = self.open_array(path)
+        array = self._commit_arrays.get(explorer_id)
+        if array is None:
+            if missing_ok and not zarr.core.sync.sync(self.root.store.exists(f"{self._prefix}{path}/zarr.json")):
+                return None
+            array = self._commit_arrays[explorer_id] = self.open_array(path)
         try:
             table = array[...]
         except Exception as err:

@@ -14,7 +14,7 @@ from zarr.core.sync import sync
 
 from memory_store import layout
 from memory_store.errors import DamagedStoreError, RecordError, WriterStateError
-from memory_store.records import StepRecord, TrajectoryMeta
+from memory_store.records import StepArrays, TrajectoryMeta
 from memory_store.schema import ArraySpec
 from memory_store.store import MemoryStore
 
@@ -178,7 +178,7 @@ class MemoryWriter:
         self._submit(store_it)
         return trajectory
 
-    def write_step(self, record: StepRecord) -> None:
+    def write_step(self, record: StepArrays) -> None:
         """Write one step's data, then its commit marker. A bad record writes nothing."""
         self._raise_error()
         if self._slot is None:
@@ -211,7 +211,7 @@ class MemoryWriter:
 
         self._submit(store_it)
 
-    def _conformed(self, record: StepRecord, step: int):
+    def _conformed(self, record: StepArrays, step: int):
         """(frames, rows, appends, rows added per append group) of `record`, checked against the
         schema and conformed to its dtypes and shapes; raises RecordError before anything is written."""
         n = self.settings.frames_per_step

@@ -10,7 +10,7 @@ import zlib
 
 import numpy as np
 
-from memory_store import ArraySpec, Codec, MemoryWriter, Schema, StepRecord, StoreSettings, TrajectoryMeta
+from memory_store import ArraySpec, Codec, MemoryWriter, Schema, StepArrays, StoreSettings, TrajectoryMeta
 
 H, W, P, Q = 6, 8, 50, 10
 SETTINGS = StoreSettings(slots_per_explorer=3, steps_per_trajectory=5, frames_per_step=2,
@@ -52,11 +52,11 @@ def appended_rows(explorer: int, trajectory: int, step: int) -> int:
     return int(_rng("count", explorer, trajectory, step).integers(0, 30))
 
 
-def step_record(explorer: int, trajectory: int, step: int, weights_version: int = 0) -> StepRecord:
+def step_record(explorer: int, trajectory: int, step: int, weights_version: int = 0) -> StepArrays:
     n = SETTINGS.frames_per_step
     frames = [frame_arrays(explorer, trajectory, f) for f in range(step * n + 1, (step + 1) * n + 1)]
     k = appended_rows(explorer, trajectory, step)
-    return StepRecord(
+    return StepArrays(
         explorer_id=explorer, trajectory=trajectory, step=step, weights_version=weights_version,
         frames={s.name: np.stack([f[s.name] for f in frames]) for s in SCHEMA.of_kind("frame")},
         row={s.name: value(s.name, s.row_shape, s.dtype, explorer, trajectory, step) for s in SCHEMA.of_kind("step")},

@@ -6,7 +6,7 @@ from numcodecs import Blosc
 
 from memory_store import ArraySpec, Codec, MemorySampler, MemoryStore, MemoryWriter, SamplingKind, Schema, StoreSettings
 from memory_store.codecs import bitdelta_decode, bitdelta_encode
-from memory_store.records import StepRecord, TrajectoryMeta
+from memory_store.records import StepArrays, TrajectoryMeta
 
 
 @pytest.mark.parametrize("dtype", ["float16", "float32", "int16", "uint8", "float64"])
@@ -44,7 +44,7 @@ def test_stored_through_zarr_and_read_back_by_a_fresh_open(tmp_path):
     cloud = np.random.default_rng(2).normal(size=(5, 3)).astype(np.float16)
     trajectory = writer.begin_trajectory(TrajectoryMeta(0, "s", 0, 0), {}, {"depth": frames[0]})
     for step, rows in enumerate((cloud[:3], cloud[3:])):
-        writer.write_step(StepRecord(0, trajectory, step, 0, frames={"depth": frames[step + 1:step + 2]},
+        writer.write_step(StepArrays(0, trajectory, step, 0, frames={"depth": frames[step + 1:step + 2]},
                                      append={"cloud": rows}))
     metadata = (tmp_path / "m.zarr" / "explorer_000" / "slot_00" / "depth" / "zarr.json").read_text()
     assert "macarons.bitdelta" in metadata
@@ -78,7 +78,7 @@ def test_greendelta_is_exact_and_helps_on_correlated_colours(tmp_path):
     frames = rng.integers(0, 256, size=(3, 6, 8, 3), dtype=np.uint8)
     writer = MemoryWriter(store, 0)
     writer.begin_trajectory(TrajectoryMeta(0, "s", 0, 0), {}, {"rgb": frames[0]})
-    writer.write_step(StepRecord(0, 0, 0, 0, frames={"rgb": frames[1:]}))
+    writer.write_step(StepArrays(0, 0, 0, 0, frames={"rgb": frames[1:]}))
     from memory_store import read_frames
     assert read_frames(MemoryStore.open(tmp_path / "m.zarr"), 0, 0, "rgb", 0, 3).tobytes() == frames.tobytes()
     with pytest.raises(ValueError, match="greendelta"):

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from memory_store import (
-    DamagedStoreError, MemorySampler, MemoryStore, MemoryWriter, SamplingKind, StepRecord, StoreMismatchError,
-    TrajectoryMeta, check, layout,
+    DamagedStoreError, MemorySampler, MemoryStore, MemoryWriter, SamplingKind, StepArrays, StoreMismatchError,
+    TrajectoryMeta, layout,
 )
-from memory_store.checking import main as check_main
+from memory_store.check import check_store, main as check_main
 from memory_store.schema import LAYOUT_VERSION
 from tests.memory_store import memory_tiny as tiny
 
@@ -81,7 +81,7 @@ def test_check_reports_the_damaged_chunk_by_array_step_and_file(path, case, caps
     array, index, damage, words, where, _ = CASES[case]
     chunk = _chunk(path, 0, array, *index)
     damage(chunk)
-    report = check(path)
+    report = check_store(path)
     key = "c/" + "/".join(str(i) for i in index)
     assert report.problems == (f"explorer_000/slot_00/{where}: chunk {key} {words}"
                                f"{' (altered or truncated)' if 'checksum' in words else ''} (file {chunk})",)
@@ -152,7 +152,7 @@ def test_a_damaged_newest_item_leaves_its_explorer_out_of_the_batch(path):
 def test_a_truncated_commit_table_is_an_error_naming_its_file(path):
     table = path / "explorer_000" / "_commit" / "c" / "0" / "0"
     table.write_bytes(table.read_bytes()[:40])
-    report = check(path)
+    report = check_store(path)
     assert len(report.problems) == 1
     assert "explorer_000/_commit cannot be read" in report.problems[0] and str(table) in report.problems[0]
     ran = subprocess.run([sys.executable, "-m", "memory_store.check", str(path)], capture_output=True, text=True,
@@ -177,14 +177,14 @@ def test_chunks_of_zeros_are_stored_so_a_lost_one_is_seen(tmp_path):
     zeros = lambda specs, lead=(): {s.name: np.zeros((*lead, *s.row_shape), s.dtype) for s in specs}  # noqa: E731
     writer.begin_trajectory(TrajectoryMeta(0, "scene", 0, 0), zeros(tiny.SCHEMA.of_kind("slot")),
                             zeros(tiny.SCHEMA.of_kind("frame")))
-    writer.write_step(StepRecord(0, 0, 0, 0, frames=zeros(tiny.SCHEMA.of_kind("frame"), (n,)),
+    writer.write_step(StepArrays(0, 0, 0, 0, frames=zeros(tiny.SCHEMA.of_kind("frame"), (n,)),
                                  row=zeros(tiny.SCHEMA.of_kind("step")), append=tiny.step_record(0, 0, 0).append))
     slot = tmp_path / "m.zarr" / "explorer_000" / "slot_00"
     for name in ("rgb", "depth", "pose", "occ_index", "proxy", "_steps"):
         assert any((slot / name / "c").rglob("*")), name
-    assert check(tmp_path / "m.zarr").ok
+    assert check_store(tmp_path / "m.zarr").ok
     _delete(_chunk(tmp_path / "m.zarr", 0, "depth", 1, 0, 0))
-    assert [p for p in check(tmp_path / "m.zarr").problems if "depth step 0 (frames 1..2)" in p]
+    assert [p for p in check_store(tmp_path / "m.zarr").problems if "depth step 0 (frames 1..2)" in p]
 
 
 def test_a_store_of_the_layout_without_checksums_is_refused_with_what_differs(path):

@@ -1,4 +1,4 @@
-"""Opening: mismatched configs and damaged stores are refused with clear messages; check() finds damage."""
+"""Opening: mismatched configs and damaged stores are refused with clear messages; check_store() finds damage."""
 
 import dataclasses
 
@@ -9,9 +9,9 @@ from zarr.storage import MemoryStore as ZarrMemoryStore
 
 from memory_store import (
     DamagedStoreError, MemorySampler, MemoryStore, MemoryWriter, NotAStoreError, SamplingKind,
-    Schema, StoreMismatchError, StoreSettings, check,
+    Schema, StoreMismatchError, StoreSettings,
 )
-from memory_store.checking import main as check_main
+from memory_store.check import check_store, main as check_main
 from tests.memory_store import memory_tiny as tiny
 
 
@@ -62,7 +62,7 @@ def test_not_a_store_or_damaged_refused(tmp_path, make, error, words):
     with pytest.raises(error, match=words) as info:
         MemoryStore.open(target, tiny.SCHEMA, tiny.SETTINGS)
     assert str(target) in str(info.value)
-    report = check(target)
+    report = check_store(target)
     assert not report.ok and words in report.problems[0]
 
 
@@ -73,7 +73,7 @@ def test_create_refuses_an_existing_store(path):
 
 
 def test_check_passes_a_sound_store_and_cli_says_ok(path, capsys):
-    report = check(path)
+    report = check_store(path)
     assert report.ok, report.problems
     (stats,) = report.stats
     assert (stats.trajectories, stats.complete_trajectories, stats.committed_steps) == (2, 1, 7)
@@ -81,7 +81,7 @@ def test_check_passes_a_sound_store_and_cli_says_ok(path, capsys):
     assert check_main([str(path)]) == 0
     assert "OK" in capsys.readouterr().out
     (path / "explorer_000" / "slot_00" / "rgb" / "c" / "zarr.1234.partial").write_bytes(b"xx")
-    report = check(path)
+    report = check_store(path)
     assert report.ok and len(report.notes) == 1 and "1 temporary '*.partial' file(s)" in report.notes[0]
 
 
@@ -104,7 +104,7 @@ def _chunk(path, array, *index):
 def test_check_reports_a_truncated_chunk(path, capsys):
     chunk = _chunk(path, "rgb", 3, 0, 0, 0)
     chunk.write_bytes(chunk.read_bytes()[:7])
-    report = check(path)
+    report = check_store(path)
     assert len(report.problems) == 1 and "slot_00/rgb step 2 (frames 5..6): chunk c/3/0/0/0 fails" in report.problems[0]
     assert check_main([str(path)]) == 1
 
@@ -118,7 +118,7 @@ def test_check_reports_impossible_markers_and_missing_arrays(path):
     table[3, 0] = 4  # totals: fewer steps committed than the slots hold
     commit[...] = table
     (path / "explorer_000" / "slot_00" / "history" / "zarr.json").unlink()
-    problems = check(path).problems
+    problems = check_store(path).problems
     assert any("totals say 4 steps committed, the slots hold" in p for p in problems)
     assert any("slot_01: committed_steps 99 outside 0..5" in p for p in problems)
     assert any("slot_00: array history missing or unreadable" in p for p in problems)
@@ -137,7 +137,7 @@ def test_writer_remakes_damaged_slot_arrays_when_it_reuses_the_slot(path):
     writer = MemoryWriter(store, 0)
     tiny.write_trajectory(writer)  # trajectory 2, slot 2
     trajectory = tiny.write_trajectory(writer)  # trajectory 3 reuses slot 0
-    assert check(path).ok
+    assert check_store(path).ok
     sampler = MemorySampler(store, {"s": SamplingKind("step", ("history",))}, prefetch_depth=0)
     assert np.array_equal(sampler.read("s", 0, trajectory, 4).arrays["history"][0],
                           tiny.step_record(0, trajectory, 4).row["history"])
@@ -153,7 +153,7 @@ def test_other_store_urls(tmp_path, kind):
     sampler = MemorySampler(again, {"w": SamplingKind("window", ("rgb",), previous=1, following=1)}, prefetch_depth=0)
     got = sampler.read("w", 4, trajectory, 5).arrays["rgb"][0]
     assert np.array_equal(got, np.stack([tiny.frame_arrays(4, trajectory, f)["rgb"] for f in (4, 5, 6)]))
-    assert check(url).ok
+    assert check_store(url).ok
 
 
 def test_open_or_create(tmp_path):

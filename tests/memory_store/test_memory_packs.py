@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from memory_store import (
-    ArraySpec, Codec, MemorySampler, MemoryStore, MemoryWriter, SamplingKind, Schema, StepRecord,
-    StoreSettings, TrajectoryMeta, check, read_step, read_step_array,
+    ArraySpec, Codec, MemorySampler, MemoryStore, MemoryWriter, SamplingKind, Schema, StepArrays,
+    StoreSettings, TrajectoryMeta, read_step, read_step_array,
 )
+from memory_store.check import check_store
 
 S, N = 4, 3
 SETTINGS = StoreSettings(slots_per_explorer=2, steps_per_trajectory=S, frames_per_step=N)
@@ -28,10 +29,10 @@ SCHEMA = Schema(version=1, arrays=(
 ))
 
 
-def record(step: int, trajectory: int = 0) -> StepRecord:
+def record(step: int, trajectory: int = 0) -> StepArrays:
     rng = np.random.default_rng(10 * trajectory + step)
     k, j = int(rng.integers(0, 9)), int(rng.integers(0, 12))
-    return StepRecord(
+    return StepArrays(
         explorer_id=0, trajectory=trajectory, step=step, weights_version=step,
         frames={"image": rng.integers(0, 255, (N, 4, 6)).astype(np.uint8)},
         row={"pose": rng.normal(size=(4, 4)).astype(np.float32), "count": np.array([k], np.int64),
@@ -78,7 +79,7 @@ def test_packs_own_rows_and_frames_round_trip(written):
     for target in range(1, S * N):
         window = sampler.read("window", 0, 0, target).arrays["image"][0]
         assert window.tobytes() == np.stack(frames[target - 1:target + 2]).tobytes()
-    assert check(store.url).ok
+    assert check_store(store.url).ok
 
 
 def test_a_step_writes_one_chunk_per_frame_array_and_per_pack(written):

@@ -11,7 +11,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from memory_store import MemoryStore, MemoryWriter, StepRecord, TrajectoryMeta
+from memory_store import MemoryStore, MemoryWriter, StepArrays, TrajectoryMeta
 from memory_store.errors import StoreMismatchError
 from memory_store.schema import ZARR_V3_CORE_CODECS
 
@@ -55,7 +55,7 @@ def write_one_trajectory(url, schema, settings) -> list[dict[str, np.ndarray]]:
             frames = {s.name: smooth(s, (n, *s.row_shape), rng) for s in schema.of_kind("frame")}
             row = {s.name: smooth(s, s.row_shape, rng) for s in schema.of_kind("step")}
             append = {s.name: smooth(s, (rows[s.append_group], *s.row_shape), rng) for s in schema.of_kind("append")}
-            writer.write_step(StepRecord(0, trajectory, step, 0, frames=frames, row=row, append=append))
+            writer.write_step(StepArrays(0, trajectory, step, 0, frames=frames, row=row, append=append))
             written.append({**frames, **row, **append})
         writer.end_trajectory()
     return written

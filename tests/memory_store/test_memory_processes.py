@@ -8,7 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from memory_store import MemorySampler, MemoryStore, MemoryWriter, SamplingKind, check
+from memory_store import MemorySampler, MemoryStore, MemoryWriter, SamplingKind
+from memory_store.check import check_store
 from tests.memory_store import memory_tiny as tiny
 
 KINDS = {
@@ -72,7 +73,7 @@ def test_four_writer_processes_and_a_sampling_reader(tmp_path):
             p.join(timeout=60)
     assert [p.exitcode for p in writers] == [0, 0, 0, 0]
     assert checked > 0 and explorers_seen
-    report = check(url)
+    report = check_store(url)
     assert report.ok, report.problems
     K, S = tiny.SETTINGS.slots_per_explorer, tiny.SETTINGS.steps_per_trajectory
     for stats in report.stats:
@@ -139,7 +140,7 @@ def test_writer_killed_mid_step(tmp_path):
     assert child.exitcode == -signal.SIGKILL
 
     store = MemoryStore.open(url, tiny.SCHEMA, tiny.SETTINGS)
-    assert check(url).ok
+    assert check_store(url).ok
     table = _assert_committed_intact(store, 0)
     assert table[1, 1:4].tolist() == [1, cut_at, 0]  # trajectory 1: cut step invisible, not complete
     sampler = MemorySampler(store, KINDS, prefetch_depth=0, seed=5)
@@ -154,7 +155,7 @@ def test_writer_killed_mid_step(tmp_path):
 
     writer = MemoryWriter(store, 0)  # reopen and continue after the crash
     assert tiny.write_trajectory(writer) == 2
-    assert check(url).ok
+    assert check_store(url).ok
     _assert_committed_intact(store, 0)
 
 
@@ -172,6 +173,6 @@ def test_writer_killed_at_a_random_moment(tmp_path):
     time.sleep(float(np.random.default_rng().uniform(0.0, 0.3)))
     os.kill(child.pid, signal.SIGKILL)
     child.join()
-    report = check(url)
+    report = check_store(url)
     assert report.ok, report.problems
     _assert_committed_intact(store, 1)

@@ -10,7 +10,8 @@ import time
 
 from macarons_launch.tasks import dispatch
 from learner.checkpoint import load_checkpoint
-from memory_store import MemoryStore, check
+from memory_store import MemoryStore
+from memory_store.check import check_store
 
 from system_config import compose_config
 
@@ -92,7 +93,7 @@ def test_a_killed_learner_restarts_from_its_checkpoint(ray_session, tmp_path):
     for explorer in (0, 1):
         versions = [v for t in summary["trajectories"] if t["explorer"] == explorer for v in t["weights_versions"]]
         assert max(versions) > killed["version"], (explorer, versions, killed)
-    report = check(str(tmp_path / "memory.zarr"))
+    report = check_store(str(tmp_path / "memory.zarr"))
     assert report.ok, report
     stats = MemoryStore.open(tmp_path / "memory.zarr", read_only=True).stats()
     assert all(s.inserted_steps == STEPS for s in stats.values())

@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from macarons_launch.tasks import dispatch
-from memory_store import MemoryStore, check
+from memory_store import MemoryStore
+from memory_store.check import check_store
 
 from system_config import ROOT, compose_config, run_command
 
@@ -44,7 +45,7 @@ def test_both_explorers_commit_and_the_learner_replays_per_insert(smoke_run):
     # While running, the learner never got ahead of the data: update u of a network came
     # after at least u inserts.
     assert all(int(r["update"]) <= int(r["inserts"]) for r in rows)
-    assert check(str(run_dir / "memory.zarr")).ok
+    assert check_store(str(run_dir / "memory.zarr")).ok
 
 
 def test_weights_versions_advance_and_reach_every_explorer(smoke_run):
@@ -173,7 +174,7 @@ def test_resume_continues_counters_and_memory(smoke_run):
     rows = list(csv.DictReader(open(run_dir / "metrics" / "learner.csv")))
     depth = [int(r["update"]) for r in rows if r["network"] == "depth"]
     assert depth == list(range(1, after["inserted_steps"] + 1))
-    assert check(str(run_dir / "memory.zarr")).ok
+    assert check_store(str(run_dir / "memory.zarr")).ok
 
 
 def test_resuming_a_finished_run_stops_at_once_with_its_summary(smoke_run, capsys):
@@ -203,7 +204,7 @@ def test_a_killed_explorer_is_restarted_and_the_store_checks_clean(ray_session, 
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["restarts"]["explorers"] == {"0": 0, "1": 1}
     assert (tmp_path / ".fault_explorer_1").exists()
-    report = check(str(tmp_path / "memory.zarr"))
+    report = check_store(str(tmp_path / "memory.zarr"))
     assert report.ok, report
     store = MemoryStore.open(tmp_path / "memory.zarr", read_only=True)
     table = store.read_commit_table(1)
