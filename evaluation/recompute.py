@@ -20,27 +20,13 @@ differences (about 0.01 - 0.03).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-TRAJECTORY_FORMAT = "macarons-trajectory/1"
-
-
-def read_record(path) -> dict:
-    path = Path(path)
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as error:
-        raise SystemExit(f"{path}: not a readable trajectory file ({error})") from error
-    if record.get("format") != TRAJECTORY_FORMAT:
-        raise SystemExit(f"{path}: format {record.get('format')!r} is not {TRAJECTORY_FORMAT!r}")
-    return record
-
+from evaluation.trajectory_file import TrajectoryFileError, read_trajectory
 
 def scene_triangles(record: dict, mesh_path: str | None = None):
     """(object triangles (F, 3, 3), every triangle incl. ground (G, 3, 3),
@@ -271,7 +257,10 @@ def main(argv=None) -> int:
                         help="visibility from depth maps rendered here (the protocol) or from "
                              "exact rays to the points (an ideal sensor; reads lower)")
     args = parser.parse_args(argv)
-    record = read_record(args.trajectory)
+    try:
+        record = read_trajectory(args.trajectory)
+    except TrajectoryFileError as error:
+        raise SystemExit(str(error)) from error
     recomputed = recompute_coverage(record, args.points, args.seed, args.mesh, args.method)
     recorded = np.asarray(record["coverage"], dtype=np.float64)
     difference = np.abs(recomputed - recorded)

@@ -19,8 +19,8 @@ from evaluation.coverage import CoverageLengths
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
 from evaluation.metrics import mean_std
 from evaluation.runner import Trajectory
+from evaluation.trajectory_file import TRAJECTORY_FORMAT
 
-TRAJECTORY_FORMAT = "macarons-trajectory/1"
 CAMERA_CONVENTION = (
     "world_T_cam 4x4 maps camera to world coordinates; OpenCV camera axes "
     "(x right, y down, z forward); pixel (row i, col j) centre at (j + 0.5, i + 0.5); "
@@ -114,19 +114,6 @@ def write_trajectory(folder: Path, trajectory: Trajectory, scene, config: Evalua
     path = folder / trajectory_filename(trajectory)
     _write_json(path, trajectory_record(trajectory, scene, config, n_points, scene_entry))
     return path
-
-
-def load_trajectory(path) -> dict:
-    """Read a trajectory file; a wrong format is reported with the file name."""
-    path = Path(path)
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as error:
-        raise ValueError(f"{path}: not a readable trajectory file ({error})") from error
-    if record.get("format") != TRAJECTORY_FORMAT:
-        raise ValueError(f"{path}: format is {record.get('format')!r}, "
-                         f"expected {TRAJECTORY_FORMAT!r}")
-    return record
 
 
 def _key_means(entries: Sequence[dict]) -> dict:

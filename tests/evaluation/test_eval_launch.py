@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evaluation.recompute import read_record, recompute_coverage
+from evaluation.recompute import recompute_coverage
+from evaluation.trajectory_file import read_trajectory
 from evaluation.reports import without_timings
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -49,7 +50,7 @@ def test_writes_results_table_curves_and_trajectories(run):
 
 
 def test_trajectory_file_is_complete_and_consistent(run):
-    record = read_record(run / "trajectories" / "castle_0__random__start00.json")
+    record = read_trajectory(run / "trajectories" / "castle_0__random__start00.json")
     assert record["image"]["height"] == 36 and record["image"]["width"] == 64
     assert record["image"]["fov_deg"] == 60.0
     assert "OpenCV" in record["camera_convention"]
@@ -67,7 +68,7 @@ def test_trajectory_file_is_complete_and_consistent(run):
 
 def test_independent_recompute_matches_the_recorded_coverage(run):
     for name in ("castle_0__random__start00.json", "castle_0__oracle__start01.json"):
-        record = read_record(run / "trajectories" / name)
+        record = read_trajectory(run / "trajectories" / name)
         recomputed = recompute_coverage(record, n_points=4000)
         assert np.max(np.abs(recomputed - np.asarray(record["coverage"]))) < 0.04
 
@@ -86,7 +87,7 @@ def test_backprojection_variant_end_to_end_and_recomputed(tmp_path):
     done = launch(SCENE, "policy=random", "evaluation.variant=backprojection",
                   "evaluation.steps=4", f"run_dir={tmp_path}")
     assert done.returncode == 0, done.stderr[-3000:]
-    record = read_record(tmp_path / "trajectories" / "castle_0__random__start00.json")
+    record = read_trajectory(tmp_path / "trajectories" / "castle_0__random__start00.json")
     assert record["coverage_protocol"]["variant"] == "backprojection"
     assert len(record["coverage"]) == 5
     recomputed = recompute_coverage(record, n_points=4000)
