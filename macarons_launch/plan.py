@@ -94,9 +94,7 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
     ground_truth = None if coverage is None and diagnostics is None else ExplorerGroundTruth(
         coverage, diagnostics, seed, explorer.steps, explorer.sensor_range)
     url = memory.url or str(run_dir / "memory.zarr")
-    fault = plain.get("fault")
-    if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
-        raise ConfigError("fault", f"must be null or {{explorer: i, after_steps: s}}, got {fault!r}")
+    fault = _fault(plain.get("fault"))
     if learner_config.coverage_distant_steps and explorer.coverage_proxies != "all":
         raise ConfigError("learner.coverage_distant_steps",
                           f"{learner_config.coverage_distant_steps} needs explorer.coverage_proxies=all (the steps "
@@ -126,6 +124,13 @@ def _workers_and_seed(plain: dict, task: str) -> tuple[int, int]:
     top = Section(plain, "")
     workers = top.optional(integer, "workers", minimum=1 if task == "train" else 0)
     return (1 if workers is None else workers), top.integer("seed", 0)
+
+
+def _fault(fault) -> dict | None:
+    """The `fault` key (tests): null, or {explorer: i, after_steps: s}."""
+    if fault is not None and not (isinstance(fault, dict) and {"explorer", "after_steps"} <= set(fault)):
+        raise ConfigError("fault", f"must be null or {{explorer: i, after_steps: s}}, got {fault!r}")
+    return fault
 
 
 def _ray_section(plain: dict) -> dict:
