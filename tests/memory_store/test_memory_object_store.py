@@ -3,7 +3,8 @@ HTTP on loopback, no mock of the client library), the URL s3://... as a run give
 
 import pytest
 
-from memory_store import MemoryStore, MemoryWriter, NotAStoreError, StoreAccessError, check, layout
+from memory_store import MemoryStore, MemoryWriter, NotAStoreError, StoreAccessError, layout
+from memory_store.check import check_store as check
 from tests.memory_store import memory_tiny as tiny
 from tests.memory_store.test_memory_processes import writer_killed_mid_step, writers_and_a_sampling_reader
 from tests.moto_s3 import BUCKET, free_port, s3_server

@@ -8,7 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from memory_store import MemorySampler, MemoryStore, MemoryWriter, SamplingKind, check
+from memory_store import MemorySampler, MemoryStore, MemoryWriter, SamplingKind
+from memory_store.check import check_store
 from tests.memory_store import memory_tiny as tiny
 
 KINDS = {
@@ -78,7 +79,7 @@ def writers_and_a_sampling_reader(url, count, trajectories=TRAJECTORIES):
             p.join(timeout=60)
     assert [p.exitcode for p in writers] == [0] * count
     assert checked > 0 and explorers_seen
-    report = check(url)
+    report = check_store(url)
     assert report.ok, report.problems
     K, S = tiny.SETTINGS.slots_per_explorer, tiny.SETTINGS.steps_per_trajectory
     for stats in report.stats:
@@ -151,7 +152,7 @@ def writer_killed_mid_step(url, tmp_path, draws=30):
     assert child.exitcode == -signal.SIGKILL
 
     store = MemoryStore.open(url, tiny.SCHEMA, tiny.SETTINGS)
-    assert check(url).ok
+    assert check_store(url).ok
     table = _assert_committed_intact(store, 0)
     assert table[1, 1:4].tolist() == [1, cut_at, 0]  # trajectory 1: cut step invisible, not complete
     sampler = MemorySampler(store, KINDS, prefetch_depth=0, seed=5)
@@ -166,7 +167,7 @@ def writer_killed_mid_step(url, tmp_path, draws=30):
 
     writer = MemoryWriter(store, 0)  # reopen and continue after the crash
     assert tiny.write_trajectory(writer) == 2
-    assert check(url).ok
+    assert check_store(url).ok
     _assert_committed_intact(store, 0)
 
 
@@ -184,6 +185,6 @@ def test_writer_killed_at_a_random_moment(tmp_path):
     time.sleep(float(np.random.default_rng().uniform(0.0, 0.3)))
     os.kill(child.pid, signal.SIGKILL)
     child.join()
-    report = check(url)
+    report = check_store(url)
     assert report.ok, report.problems
     _assert_committed_intact(store, 1)

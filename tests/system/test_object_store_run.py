@@ -11,7 +11,8 @@ import sys
 
 import pytest
 
-from memory_store import MemoryStore, check, layout
+from memory_store import MemoryStore, layout
+from memory_store.check import check_store as check
 from tests.moto_s3 import BUCKET, free_port, s3_server
 
 from system_config import ROOT, run_command
