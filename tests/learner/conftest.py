@@ -23,26 +23,35 @@ def compose_tiny():
     return tiny_config
 
 
-@pytest.fixture(scope="session")
-def tiny_memory(tmp_path_factory):
-    from memory_store import MemoryStore, MemoryWriter
+def empty_tiny_memory(directory, plain):
+    """(scene, explorer config, models config, url, store): the first scene of a tiny-preset
+    config and an empty memory for it under directory (2 slots per explorer)."""
+    from macarons_contracts.step_record import explorer_schema, macarons_store_settings
+    from memory_store import MemoryStore
     from models.config import ModelsConfig
     from scenes.config import ScenesConfig
     from scenes.scene import build_scene, scene_mesh_for
     from workers.config import ExplorerConfig
-    from workers.explorer import Explorer
-    from models.networks import Networks
-    from workers.reconstruction import Reconstruction
-    from macarons_contracts.step_record import explorer_schema, macarons_store_settings
 
-    plain = tiny_config("explorer.steps=3")
     scenes = ScenesConfig.from_cfg(plain)
     first = scenes.scenes[0]
     scene = build_scene(scene_mesh_for(first), first, scenes.camera, first.name)
     explorer_cfg, models = ExplorerConfig.from_cfg(plain), ModelsConfig.from_cfg(plain)
-    url = str(tmp_path_factory.mktemp("memory") / "memory.zarr")
+    url = str(directory / "memory.zarr")
     store = MemoryStore.create(url, explorer_schema(explorer_cfg, models, scene.height, scene.width),
                                macarons_store_settings(explorer_cfg, scene.height, scene.width, 2))
+    return scene, explorer_cfg, models, url, store
+
+
+@pytest.fixture(scope="session")
+def tiny_memory(tmp_path_factory):
+    from memory_store import MemoryWriter
+    from workers.explorer import Explorer
+    from models.networks import Networks
+    from workers.reconstruction import Reconstruction
+
+    plain = tiny_config("explorer.steps=3")
+    scene, explorer_cfg, models, url, store = empty_tiny_memory(tmp_path_factory.mktemp("memory"), plain)
     networks = Networks.fresh(models, seed=0)
     captured = []
     original = Reconstruction.occupancy

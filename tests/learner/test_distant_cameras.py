@@ -9,23 +9,13 @@ from scipy.spatial.distance import cdist
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory, compose_tiny):
-    from macarons_contracts.step_record import explorer_schema, macarons_store_settings
     from memory_store import MemoryStore, MemoryWriter
-    from models.config import ModelsConfig
     from models.networks import Networks
-    from scenes.config import ScenesConfig
-    from scenes.scene import build_scene, scene_mesh_for
-    from workers.config import ExplorerConfig
+    from tests.learner.conftest import empty_tiny_memory
     from workers.explorer import Explorer
 
     plain = compose_tiny("explorer.steps=6", "explorer.coverage_proxies=all")
-    scenes = ScenesConfig.from_cfg(plain)
-    first = scenes.scenes[0]
-    scene = build_scene(scene_mesh_for(first), first, scenes.camera, first.name)
-    explorer, models = ExplorerConfig.from_cfg(plain), ModelsConfig.from_cfg(plain)
-    url = str(tmp_path_factory.mktemp("distant") / "memory.zarr")
-    store = MemoryStore.create(url, explorer_schema(explorer, models, scene.height, scene.width),
-                               macarons_store_settings(explorer, scene.height, scene.width, 2))
+    scene, explorer, models, url, store = empty_tiny_memory(tmp_path_factory.mktemp("distant"), plain)
     with MemoryWriter(store, 0) as writer:
         result = Explorer(explorer, models, Networks.fresh(models, seed=0), 0, writer,
                           depth="ground_truth").run(scene, int(scene.start_poses[0]), seed=0)
