@@ -115,7 +115,8 @@ explorer:
   seed: 0
   # frustums: the proxies the step's own cameras may draw; all: every proxy above the occupancy
   # threshold, which learner.coverage_distant_steps > 0 needs (learner/distant_cameras.py).
-  coverage_proxies: frustums
+  # all here: the shipped weights were trained with distant cameras (docs/weights.md).
+  coverage_proxies: all
   # Where the explorer's networks and tensors run: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
   device: auto
 
@@ -135,7 +136,9 @@ learner:
   # A weights file the networks start from instead (no cube initialisation); null: fresh.
   initial_weights: null
   # Distant cameras in the coverage replay: the pose frames of steps t - K .. t + K of the item's
-  # trajectory, their gains recounted against S_t (learner/distant_cameras.py); 0: the paper's main setup.
-  coverage_distant_steps: 0
+  # trajectory, their gains recounted against S_t (learner/distant_cameras.py); 0: the paper's main
+  # setup (the paper preset). 3 here: with it the planner learns to rank candidates in other
+  # directions (monuments, perfect depth: AUC 0.568 -> 0.660 at equal data; docs/weights.md).
+  coverage_distant_steps: 3
   # Where the learner trains: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
   device: auto
