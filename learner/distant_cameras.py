@@ -96,9 +96,8 @@ def with_distant_cameras(store, batch: Batch, steps: int, epsilon: float) -> Bat
     per_item = [item_distant_cameras(store, batch, i, steps, epsilon) for i in range(batch.size)]
     splits = np.concatenate([[0], np.cumsum([len(d.target) for d in per_item])]).astype(np.int64)
     ragged = {
-        "distant_world_T_cam": RaggedArray(np.concatenate([d.world_T_cam for d in per_item]).reshape(-1, 4, 4)
-                                           if per_item else NONE.world_T_cam, splits),
-        "distant_target": RaggedArray(np.concatenate([d.target for d in per_item]) if per_item else NONE.target,
-                                      splits),
+        "distant_world_T_cam": RaggedArray(np.concatenate([NONE.world_T_cam] + [d.world_T_cam for d in per_item]),
+                                           splits),
+        "distant_target": RaggedArray(np.concatenate([NONE.target] + [d.target for d in per_item]), splits),
     }
     return Batch(kind=batch.kind, arrays=batch.arrays, ragged={**batch.ragged, **ragged}, ids=batch.ids)

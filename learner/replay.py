@@ -36,7 +36,8 @@ class ReplaySettings:
     depth sources m, sensor range (normalised), models config, augmentation (or None);
     distant_steps: K of the coverage replay's distant cameras (learner.distant_cameras; 0: the
     step's own cameras only, as the paper's main setup), epsilon: the explorer's coverage-gain
-    cell (normalised), with which replay counts their gains."""
+    cell (normalised, explorer.epsilon), with which replay counts their gains (needed when
+    distant_steps > 0)."""
 
     height: int
     width: int
@@ -46,7 +47,7 @@ class ReplaySettings:
     models: ModelsConfig
     augmentation: AugmentationConfig | None
     distant_steps: int = 0
-    epsilon: float = 0.02
+    epsilon: float | None = None
 
 
 def sampling_kinds(sources: int) -> dict[str, SamplingKind]:

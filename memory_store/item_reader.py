@@ -35,15 +35,15 @@ class ItemDamage:
 
 
 class ItemReader:
-    """Reads items of a store's slots. Opened arrays and slot-constant data (slot arrays, step
-    table rows, keyed by the slot's generation) are kept for about `cache_slots` slots.
+    """Reads items of a store's slots. Slot-constant data (slot arrays, step table rows, keyed by
+    the slot's generation) are kept for about `cache_slots` slots; opened arrays are the store's
+    (MemoryStore.reading_array).
     Thread-safe: the sampler's prefetch threads and its caller share one."""
 
     def __init__(self, store: MemoryStore, cache_slots: int = 64):
         self.store = store
         self._n = store.settings.frames_per_step
         self._lock = threading.Lock()
-        self._arrays: dict[tuple[int, int, str], zarr.Array] = {}
         self._cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._cache_slots = max(1, int(cache_slots))
 
@@ -134,14 +134,7 @@ class ItemReader:
         return data
 
     def _array(self, explorer: int, slot: int, name: str) -> zarr.Array:
-        key = (explorer, slot, name)
-        with self._lock:
-            array = self._arrays.get(key)
-        if array is None:
-            array = self.store.open_array(f"{layout.explorer_name(explorer)}/{layout.slot_name(slot)}/{name}")
-            with self._lock:
-                self._arrays[key] = array
-        return array
+        return self.store.reading_array(f"{layout.explorer_name(explorer)}/{layout.slot_name(slot)}/{name}")
 
     def _cached(self, key: tuple) -> np.ndarray | None:
         with self._lock:

@@ -8,8 +8,6 @@ checksum raises (memory_store.integrity), never reads as zeros."""
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from memory_store import layout
@@ -23,18 +21,10 @@ def _prefix(explorer_id: int, slot: int) -> str:
     return f"{layout.explorer_name(explorer_id)}/{layout.slot_name(slot)}"
 
 
-@functools.lru_cache(maxsize=1024)
-def _opened(store: MemoryStore, path: str):
-    """The array at path opened for reading, once per store: an array's metadata (shape, chunks,
-    codecs) is fixed by the schema, and reads fetch chunks anew, so a handle stays valid (opening
-    costs about as much as reading a small chunk)."""
-    return store.open_array(path)
-
-
 def _read(store: MemoryStore, path: str, selection) -> np.ndarray:
     """array[selection] of the array at path; a damaged chunk raises DamagedStoreError naming
     the array (a missing one, MissingChunkError, its key)."""
-    array = _opened(store, path)
+    array = store.reading_array(path)
     try:
         return array[selection]
     except DamagedStoreError:
@@ -70,7 +60,8 @@ def read_held_step_array(store: MemoryStore, explorer_id: int, slot: int, genera
     generation `generation`, or None when the slot was reused while reading: the generation is
     bumped before a new trajectory writes, so a value read while it stayed is that trajectory's
     (a seqlock). A damaged chunk raises DamagedStoreError."""
-    return _held(store, explorer_id, slot, generation, read_step_array(store, explorer_id, slot, name, step))
+    value = read_step_array(store, explorer_id, slot, name, step)
+    return value if still_held(store, explorer_id, slot, generation) else None
 
 
 def still_held(store: MemoryStore, explorer_id: int, slot: int, generation: int) -> bool:
@@ -78,11 +69,6 @@ def still_held(store: MemoryStore, explorer_id: int, slot: int, generation: int)
     this returns True are that trajectory's (the generation is bumped before a new trajectory
     writes; the seqlock of read_held_step_array)."""
     return int(store.read_commit_table(explorer_id)[slot, layout.GENERATION]) == int(generation)
-
-
-def _held(store: MemoryStore, explorer_id: int, slot: int, generation: int, value):
-    """value while the slot still holds trajectory generation `generation`, else None."""
-    return value if still_held(store, explorer_id, slot, generation) else None
 
 
 def read_rows(store: MemoryStore, explorer_id: int, slot: int, names: tuple[str, ...],

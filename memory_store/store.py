@@ -84,9 +84,9 @@ class MemoryStore:
         # Reads go through it: a chunk missing under committed rows raises instead of
         # reading as zeros (memory_store/integrity.py).
         self._strict = StrictChunkStore(root.store)
-        # The commit tables, opened once each (their metadata never changes): a sampler reads
-        # them before and after every batch.
-        self._commit_arrays: dict[int, zarr.Array] = {}
+        # Arrays opened for reading, once each (reading_array): an array's metadata never
+        # changes, and a sampler reads the commit tables before and after every batch.
+        self._read_arrays: dict[str, zarr.Array] = {}
 
     # ---- creation and opening -------------------------------------------------------------
     @classmethod
@@ -200,6 +200,15 @@ class MemoryStore:
             raise DamagedStoreError(
                 f"memory store at {_describe(self.url)}: array {path} cannot be opened ({err!r})") from err
 
+    def reading_array(self, path: str) -> zarr.Array:
+        """open_array(path) for reading, opened once per store: an array's metadata (shape,
+        chunks, codecs) is fixed by the schema and reads fetch chunks anew, so the handle stays
+        valid (opening costs about as much as reading a small chunk)."""
+        array = self._read_arrays.get(path)
+        if array is None:
+            array = self._read_arrays[path] = self.open_array(path)
+        return array
+
     def location(self, path: str) -> str:
         """Where the object at path (relative to the root) lies: a file for a local store."""
         if isinstance(self.root.store, LocalStore):
@@ -219,11 +228,10 @@ class MemoryStore:
         trajectory -1), then its totals row (see layout). missing_ok: None while the explorer's
         writer has not created it yet (else that raises DamagedStoreError)."""
         path = f"{layout.explorer_name(explorer_id)}/{layout.COMMIT}"
-        array = self._commit_arrays.get(explorer_id)
-        if array is None:
-            if missing_ok and not zarr.core.sync.sync(self.root.store.exists(f"{self._prefix}{path}/zarr.json")):
-                return None
-            array = self._commit_arrays[explorer_id] = self.open_array(path)
+        if (missing_ok and path not in self._read_arrays
+                and not zarr.core.sync.sync(self.root.store.exists(f"{self._prefix}{path}/zarr.json"))):
+            return None
+        array = self.reading_array(path)
         try:
             table = array[...]
         except Exception as err:
