@@ -22,6 +22,7 @@ macarons_launch.plan requires when K > 0.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,7 @@ from scipy.spatial import cKDTree
 
 from memory_store import newest_step, read_frames, read_rows, read_slot_array, still_held
 from memory_store.batch import Batch, RaggedArray
-from models.surface_gain import surface_gain
+from models.surface_gain import in_box, surface_gain, voxel_keys
 
 
 @dataclass(frozen=True)
@@ -69,35 +70,148 @@ def step_gains(surface_xyz: np.ndarray, surface_frame: np.ndarray, step: int, fr
                     dtype=np.float32).reshape(len(frames))
 
 
+class DistantCameraCache:
+    """The distant cameras of coverage items, each gain counted once per (trajectory, step).
+
+    A step's rows, pose frames and box never change while its slot holds the same trajectory
+    generation, so the gain of step d's pose frame against S_t is counted the first time an item
+    of step t asks for it and kept: an item then costs one commit-table read (which steps are
+    committed) instead of five reads and a KD-tree. Rows, poses and the box of a trajectory are
+    read again only when an item asks for a step committed after they were read (the trajectory
+    an explorer is still flying). Pose frames of steps before t are in S_t, hence their gain is
+    exactly 0 (a point is at distance 0 < epsilon from itself): they are not counted.
+    The least recently used trajectories are dropped beyond `capacity`.
+    """
+
+    def __init__(self, store, steps: int, epsilon: float, capacity: int = 32):
+        if epsilon <= 0:
+            raise ValueError(f"epsilon must be > 0, got {epsilon}")
+        self.store, self.steps, self.epsilon, self.capacity = store, int(steps), float(epsilon), int(capacity)
+        self._trajectories: OrderedDict[tuple[int, int, int], _TrajectoryGains] = OrderedDict()
+
+    def item(self, ids, i: int) -> DistantCameras:
+        """The distant cameras of item i of a batch whose ids are `ids` (NONE when the slot was
+        reused while reading, or when the trajectory has no other committed step)."""
+        key = (int(ids.explorer_id[i]), int(ids.slot[i]), int(ids.generation[i]))
+        step = int(ids.step[i])
+        cached = self._trajectories.get(key)
+        newest = cached.through if cached is not None and cached.through >= step + self.steps else \
+            newest_step(self.store, *key)
+        distant = [] if newest is None else distant_steps_of(step, newest, self.steps)
+        if not distant:
+            return NONE
+        if cached is None or cached.through < distant[-1]:
+            cached = _TrajectoryGains.read(self.store, *key, newest)
+            if cached is None:
+                self._trajectories.pop(key, None)
+                return NONE
+            self._trajectories[key] = cached
+        self._trajectories.move_to_end(key)
+        while len(self._trajectories) > self.capacity:
+            self._trajectories.popitem(last=False)
+        return DistantCameras(cached.poses[distant], cached.gains(step, distant, self.store.settings.frames_per_step,
+                                                                  self.epsilon))
+
+    def with_distant_cameras(self, batch: Batch) -> Batch:
+        """The coverage batch with ragged arrays distant_world_T_cam (D_i, 4, 4) and
+        distant_target (D_i,) per item (learner.replay.coverage_item_gains appends them to the
+        step's cameras)."""
+        per_item = [self.item(batch.ids, i) for i in range(batch.size)]
+        splits = np.concatenate([[0], np.cumsum([len(d.target) for d in per_item])]).astype(np.int64)
+        ragged = {
+            "distant_world_T_cam": RaggedArray(np.concatenate([NONE.world_T_cam] + [d.world_T_cam for d in per_item]),
+                                               splits),
+            "distant_target": RaggedArray(np.concatenate([NONE.target] + [d.target for d in per_item]), splits),
+        }
+        return Batch(kind=batch.kind, arrays=batch.arrays, ragged={**batch.ragged, **ragged}, ids=batch.ids)
+
+
+class _TrajectoryGains:
+    """One trajectory's stored rows, pose frames (steps 0 .. through) and box, read under the
+    seqlock, and what was counted from them.
+
+    S_t is the rows of frames 0 .. t n, i.e. of row groups -1 (the start frame) .. t - 1 (step
+    s's frames s n + 1 .. (s + 1) n). A point of step d's pose frame is new against S_t when it
+    is in the box and no row of groups <= t - 1 is within epsilon: when the first group that has
+    one, its `first_cover`, is >= t. Each group gets its own small KD-tree, built once and only
+    asked when its bounding box comes within epsilon of the query points (most steps look
+    elsewhere), so that first_cover of a pose frame serves every t that asks for it with the same
+    strict `< epsilon` test as models.surface_gain.
+    """
+
+    def __init__(self, through: int, rows: dict, poses: np.ndarray, box: np.ndarray, frames_per_step: int):
+        self.through, self.poses, self.box, self.n = through, poses, box, frames_per_step
+        self.xyz = np.asarray(rows["surface_xyz"], dtype=np.float64)
+        frame = np.asarray(rows["surface_frame"], dtype=np.int64)
+        # Rows by frame: frame f's rows are order[starts[f]:starts[f + 1]].
+        self.order = np.argsort(frame, kind="stable")
+        self.starts = np.searchsorted(frame[self.order], np.arange((through + 1) * frames_per_step + 2))
+        # Bounding box of each group -1 .. through (empty groups: an inverted box no query meets).
+        groups = through + 2
+        self.group_low = np.full((groups, 3), np.inf)
+        self.group_high = np.full((groups, 3), -np.inf)
+        group = np.where(frame == 0, -1, (frame + frames_per_step - 1) // frames_per_step - 1)
+        np.minimum.at(self.group_low, group + 1, self.xyz)
+        np.maximum.at(self.group_high, group + 1, self.xyz)
+        self._trees: dict[int, cKDTree] = {}
+        self._covers: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    @classmethod
+    def read(cls, store, explorer: int, slot: int, generation: int, through: int) -> _TrajectoryGains | None:
+        """Steps 0 .. through of the trajectory; None when the slot was reused while reading."""
+        n = store.settings.frames_per_step
+        rows = read_rows(store, explorer, slot, ("surface_xyz", "surface_frame"), through)
+        poses = read_frames(store, explorer, slot, "world_T_cam", n, (through + 1) * n + 1)[::n]
+        box = read_slot_array(store, explorer, slot, "box") / float(read_slot_array(store, explorer, slot, "scale")[0])
+        if not still_held(store, explorer, slot, generation):
+            return None
+        return cls(through, rows, np.asarray(poses, dtype=np.float32), box, n)
+
+    def _tree(self, group: int) -> cKDTree:
+        """The KD-tree of one group's rows."""
+        if group not in self._trees:
+            first, stop = (0, 1) if group < 0 else (group * self.n + 1, (group + 1) * self.n + 1)
+            self._trees[group] = cKDTree(self.xyz[self.order[self.starts[first]:self.starts[stop]]])
+        return self._trees[group]
+
+    def _first_cover(self, step: int, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
+        """(voxel keys, first_cover) of the in-box points of step `step`'s pose frame."""
+        if step not in self._covers:
+            frame = (step + 1) * self.n
+            points = self.xyz[self.order[self.starts[frame]:self.starts[frame + 1]]]
+            points = points[in_box(points, self.box[0], self.box[1])]
+            first = np.full(len(points), step, dtype=np.int64)      # only t <= step - 1 ask
+            if len(points):
+                low, high = points.min(axis=0) - epsilon, points.max(axis=0) + epsilon
+                near = np.all(self.group_low[:step + 1] <= high, axis=1) & np.all(self.group_high[:step + 1] >= low,
+                                                                                axis=1)
+                open_ = np.arange(len(points))
+                for group in np.flatnonzero(near) - 1:
+                    if not open_.size:
+                        break
+                    distance, _ = self._tree(int(group)).query(points[open_], k=1, distance_upper_bound=epsilon)
+                    hit = np.isfinite(distance)
+                    first[open_[hit]] = group
+                    open_ = open_[~hit]
+            self._covers[step] = (voxel_keys(points, np.asarray(self.box[0], dtype=np.float64), epsilon), first)
+        return self._covers[step]
+
+    def gains(self, step: int, distant: list[int], frames_per_step: int, epsilon: float) -> np.ndarray:
+        """(len(distant),) float32 gains of the distant steps' pose frames against S_step."""
+        out = np.zeros(len(distant), dtype=np.float32)
+        for number, d in enumerate(distant):
+            if d > step:
+                keys, first = self._first_cover(d, epsilon)
+                out[number] = np.unique(keys[first >= step]).size
+        return out
+
+
 def item_distant_cameras(store, batch: Batch, i: int, steps: int, epsilon: float) -> DistantCameras:
-    """The distant cameras of item i of a coverage batch (NONE when the slot was reused while
-    reading, or when the trajectory has no other committed step). Five reads: the commit table,
-    the rows, one range of frames, the box and the table again (the seqlock check)."""
-    ids, n = batch.ids, store.settings.frames_per_step
-    explorer, slot, generation, step = (int(ids.explorer_id[i]), int(ids.slot[i]), int(ids.generation[i]),
-                                        int(ids.step[i]))
-    newest = newest_step(store, explorer, slot, generation)
-    distant = [] if newest is None else distant_steps_of(step, newest, steps)
-    if not distant:
-        return NONE
-    frames = [(d + 1) * n for d in distant]
-    rows = read_rows(store, explorer, slot, ("surface_xyz", "surface_frame"), max(distant + [step]))
-    poses = read_frames(store, explorer, slot, "world_T_cam", frames[0], frames[-1] + 1)[np.array(frames) - frames[0]]
-    box = read_slot_array(store, explorer, slot, "box") / float(read_slot_array(store, explorer, slot, "scale")[0])
-    if not still_held(store, explorer, slot, generation):
-        return NONE
-    target = step_gains(rows["surface_xyz"], rows["surface_frame"], step, n, frames, box[0], box[1], epsilon)
-    return DistantCameras(np.asarray(poses, dtype=np.float32), target)
+    """The distant cameras of item i of a coverage batch, read and counted afresh (no cache;
+    DistantCameraCache.item keeps what it counted)."""
+    return DistantCameraCache(store, steps, epsilon).item(batch.ids, i)
 
 
 def with_distant_cameras(store, batch: Batch, steps: int, epsilon: float) -> Batch:
-    """The coverage batch with ragged arrays distant_world_T_cam (D_i, 4, 4) and distant_target
-    (D_i,) per item (learner.replay.coverage_item_gains appends them to the step's cameras)."""
-    per_item = [item_distant_cameras(store, batch, i, steps, epsilon) for i in range(batch.size)]
-    splits = np.concatenate([[0], np.cumsum([len(d.target) for d in per_item])]).astype(np.int64)
-    ragged = {
-        "distant_world_T_cam": RaggedArray(np.concatenate([NONE.world_T_cam] + [d.world_T_cam for d in per_item]),
-                                           splits),
-        "distant_target": RaggedArray(np.concatenate([NONE.target] + [d.target for d in per_item]), splits),
-    }
-    return Batch(kind=batch.kind, arrays=batch.arrays, ragged={**batch.ragged, **ragged}, ids=batch.ids)
+    """DistantCameraCache.with_distant_cameras with a cache of its own (one batch)."""
+    return DistantCameraCache(store, steps, epsilon).with_distant_cameras(batch)

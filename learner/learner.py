@@ -14,7 +14,7 @@ import torch
 
 from learner.checkpoint import LATEST, load_checkpoint, plain, save_checkpoint
 from learner.config import NETWORKS, LearnerConfig
-from learner.distant_cameras import with_distant_cameras
+from learner.distant_cameras import DistantCameraCache
 from learner.initialisation import cube_histories, cube_scene
 from learner.rate_limiter import SamplesPerInsert
 from learner.replay import LOSSES, ReplaySettings, newest_occupancy_targets, with_arrays
@@ -74,6 +74,7 @@ class Learner:
         self.generator = torch.Generator(device=self.device).manual_seed(
             int(np.random.SeedSequence([self.seed, 7]).generate_state(1)[0]))
         self.rng = np.random.default_rng([self.seed, 11])
+        self._distant: DistantCameraCache | None = None
 
     # ---- counters ---------------------------------------------------------------------------
     @property
@@ -137,8 +138,7 @@ class Learner:
         if name == "occupancy":
             batch = with_arrays(batch, query_occupancy=newest_occupancy_targets(self.sampler.store, batch))
         elif name == "coverage" and self.settings.distant_steps:
-            batch = with_distant_cameras(self.sampler.store, batch, self.settings.distant_steps,
-                                         self.settings.epsilon)
+            batch = self._distant_cameras().with_distant_cameras(batch)
         loss = LOSSES[name](getattr(self.networks, name), batch, self.settings, self.generator)
         if loss is not None:
             self._step(name, loss)
@@ -158,6 +158,12 @@ class Learner:
         if self.on_update is not None:
             self.on_update(result, self)
         return result
+
+    def _distant_cameras(self) -> DistantCameraCache:
+        # Built on first use: the sampler (hence the store) is set after construction.
+        if self._distant is None or self._distant.store is not self.sampler.store:
+            self._distant = DistantCameraCache(self.sampler.store, self.settings.distant_steps, self.settings.epsilon)
+        return self._distant
 
     def train_step(self, inserts: int, unavailable=()) -> UpdateResult | None:
         """The update the rate limiter asks for given `inserts` steps, or None if the

@@ -163,3 +163,41 @@ def test_distant_cameras_need_every_proxy_stored(tmp_path, compose_tiny):
         plan_of(plain, tmp_path, False, "train")
     plan_of(plain_config(compose_tiny("learner.coverage_distant_steps=2", "explorer.coverage_proxies=all")),
             tmp_path, False, "train")
+
+
+def _ids(store, step):
+    return _coverage_batch(store, step).ids
+
+
+def test_the_cache_counts_every_step_as_the_uncached_count_does(flown):
+    from learner.distant_cameras import DistantCameraCache, distant_steps_of, step_gains
+
+    store, eps, n = flown["store"], flown["explorer"].epsilon, flown["explorer"].frames_per_step
+    newest = len(flown["result"].records) - 1
+    box, rows = _slot_box(store), _rows(store, newest)
+    cache = DistantCameraCache(store, steps=3, epsilon=eps)
+    nonzero = 0
+    for step in [4, 0, 2, 5, 1, 3, 2, 4]:              # revisits: the kept counts are asked again
+        distant = distant_steps_of(step, newest, 3)
+        expected = step_gains(rows["surface_xyz"], rows["surface_frame"], step, n, [(d + 1) * n for d in distant],
+                              box[0], box[1], eps)
+        found = cache.item(_ids(store, step), 0)
+        np.testing.assert_array_equal(found.target, expected)
+        nonzero += int(np.sum(expected > 0))
+    assert nonzero >= 3
+
+
+def test_the_cache_reads_again_steps_committed_after_it_read(flown):
+    from learner.distant_cameras import DistantCameraCache, _TrajectoryGains, with_distant_cameras
+
+    store, eps = flown["store"], flown["explorer"].epsilon
+    cache = DistantCameraCache(store, steps=2, epsilon=eps)
+    key = (0, 0, _generation(store))
+    # As if the cache had read the trajectory while steps 0 .. 2 only were committed.
+    cache._trajectories[key] = _TrajectoryGains.read(store, *key, through=2)
+    found = cache.item(_ids(store, 2), 0)
+    assert cache._trajectories[key].through == len(flown["result"].records) - 1
+    fresh = with_distant_cameras(store, _coverage_batch(store, 2), steps=2, epsilon=eps)
+    np.testing.assert_array_equal(found.target, fresh.ragged["distant_target"].item(0))
+    np.testing.assert_array_equal(found.world_T_cam, fresh.ragged["distant_world_T_cam"].item(0))
+    assert len(found.target) == 4
