@@ -10,6 +10,9 @@ changes to that command (`resume=<run> preset=tiny` on a `preset=tiny explorer.s
 changes nothing); for a run made before that file existed, the group option's keys are compared
 as the option sets them. A launch with `run_dir=<a folder holding a run>` and no `resume` is
 accepted only if its whole config agrees with the run's, outside the same changeable keys.
+An evaluation's folder is resumed by the same rules with its own changeable keys,
+CHANGEABLE_ON_EVALUATION_RESUME (its starts, its policies, its Ray actors, its progress bar),
+taken from the command only where the command sets them (resolved_evaluation).
 
 Then the launch claims the folder (lock: the run folder, and the memory it writes: a lock file
 beside a local memory, a lease object beside one on an object store, object_lock) and
@@ -32,7 +35,11 @@ from macarons_launch.config import CONF, plain_config, run_dir_of
 CHANGEABLE_ON_RESUME = ("workers", "budget", "ray", "train", "fault")
 # ... and where the networks run (a run may move to a GPU and back): the same computation.
 CHANGEABLE_DEVICES = ("learner.device", "explorer.device")
-CHANGEABLE = ", ".join(CHANGEABLE_ON_RESUME + CHANGEABLE_DEVICES)
+TRAINING_CHANGEABLE = CHANGEABLE_ON_RESUME + CHANGEABLE_DEVICES
+CHANGEABLE = ", ".join(TRAINING_CHANGEABLE)
+# What a resume of an evaluation may change: how many of the seeded starts (the first N), which
+# policies, how many Ray actors fly, the progress bar; the rest decides what a trajectory is.
+CHANGEABLE_ON_EVALUATION_RESUME = ("evaluation.n_starts", "policy", "workers", "evaluation.progress")
 # Where the run is, not what it computes.
 PLACE_KEYS = ("resume", "run_dir", "hydra")
 OVERRIDES = "overrides.yaml"
@@ -79,42 +86,91 @@ def resolved_config(cfg, overrides: list[str] | None) -> tuple[dict, Path, bool]
                                              f"{describe(changes)}. Continue that run with resume={run_dir} (it may "
                                              f"change only {CHANGEABLE}), or use another run_dir")
         return plain, run_dir, False
-    folder = Path(str(resume)).expanduser().resolve()
-    saved = folder / "config.yaml"
-    if not saved.is_file():
-        raise ConfigError("resume", f"{folder} is not a run folder (no config.yaml there)")
-    if plain.get("run_dir") and Path(str(plain["run_dir"])).expanduser().resolve() != folder:
-        raise ConfigError("run_dir", f"resume={folder} continues the run in its own folder; drop "
-                                     f"run_dir={plain['run_dir']}")
-    base = plain_config(OmegaConf.load(saved))
+    folder = _resumed_folder(plain)
+    base = plain_config(OmegaConf.load(folder / "config.yaml"))
     if not (folder / "memory.zarr").exists() and not (base.get("memory") or {}).get("url"):
         raise ConfigError("resume", f"{folder} holds no memory.zarr to continue")
-    original = folder / OVERRIDES
-    changes = resume_changes(base, plain, overrides,
-                             [str(line) for line in OmegaConf.load(original)] if original.is_file() else None)
-    if changes:
-        raise ConfigError("resume", f"resume={folder} continues that run with its own config.yaml; this command "
-                                    f"changes {describe(changes)}. A resume may change only "
-                                    f"{CHANGEABLE}: for other settings start a new run "
-                                    f"(another run_dir)")
-    for key in CHANGEABLE_ON_RESUME:
-        if key in plain:
-            base[key] = plain[key]
-    for key in CHANGEABLE_DEVICES:
-        section, name = key.split(".")
-        if value_at(plain, key) is not ABSENT and isinstance(base.get(section), dict):
-            base[section][name] = plain[section][name]
+    _refuse_changes(folder, base, plain, overrides, TRAINING_CHANGEABLE)
+    for key in TRAINING_CHANGEABLE:
+        _carry(base, plain, key)
     base["resume"] = str(folder)
     return base, folder, True
 
 
-def resume_changes(saved: dict, composed: dict, overrides: list[str] | None,
-                   original: list[str] | None) -> list[tuple[str, object, object]]:
-    """(key, the run's value, the asked value) for every key outside CHANGEABLE_ON_RESUME and
-    PLACE_KEYS that the resume command sets to another value than the run's config.yaml."""
+def resolved_evaluation(cfg, overrides: list[str] | None) -> tuple[dict, Path]:
+    """(plain config, run folder) of `resume=<evaluation folder>`: that evaluation's config.yaml
+    with the CHANGEABLE_ON_EVALUATION_RESUME keys the command sets (the others stay the
+    evaluation's: `resume=<folder>` alone keeps its starts, policies and workers); a command that
+    changes another key is refused naming it (ConfigError), before anything is written.
+    `overrides`: the command line's; None (a caller that composed the config itself) compares
+    the whole composed config and takes every changeable key from it."""
+    plain = plain_config(cfg)
+    folder = _resumed_folder(plain)
+    base = plain_config(OmegaConf.load(folder / "config.yaml"))
+    if base.get("task_name") != "evaluate":
+        raise ConfigError("resume", f"{folder} holds a task={base.get('task_name')} run, not an evaluation")
+    if overrides is not None:
+        # `task=evaluate` is the evaluation's own task (command_line.expand_aliases adds it): no change.
+        overrides = [line for line, o in zip(overrides, _parse(overrides))
+                     if not (o.key_or_group == "task" and o.value() == "evaluate")]
+    _refuse_changes(folder, base, plain, overrides, CHANGEABLE_ON_EVALUATION_RESUME)
     if overrides is None:
-        return differences(saved, composed, set(leaves(composed)))
-    typed = [o for o in _parse(overrides) if _compared(o.key_or_group)]
+        asked = CHANGEABLE_ON_EVALUATION_RESUME
+    else:
+        named = [o.key_or_group for o in _parse(overrides)]
+        asked = [key for key in CHANGEABLE_ON_EVALUATION_RESUME if any(_covers(key, name) for name in named)]
+    for key in asked:
+        _carry(base, plain, key)
+    base["resume"] = str(folder)
+    return base, folder
+
+
+def _resumed_folder(plain: dict) -> Path:
+    """The folder `resume=` names, once it is known to hold a run and the command's run_dir,
+    if any, is that folder."""
+    folder = Path(str(plain["resume"])).expanduser().resolve()
+    if not (folder / "config.yaml").is_file():
+        raise ConfigError("resume", f"{folder} is not a run folder (no config.yaml there)")
+    if plain.get("run_dir") and Path(str(plain["run_dir"])).expanduser().resolve() != folder:
+        raise ConfigError("run_dir", f"resume={folder} continues the run in its own folder; drop "
+                                     f"run_dir={plain['run_dir']}")
+    return folder
+
+
+def _refuse_changes(folder: Path, base: dict, plain: dict, overrides: list[str] | None,
+                    changeable: tuple[str, ...]) -> None:
+    original = folder / OVERRIDES
+    changes = resume_changes(base, plain, overrides,
+                             [str(line) for line in OmegaConf.load(original)] if original.is_file() else None,
+                             changeable)
+    if changes:
+        raise ConfigError("resume", f"resume={folder} continues that run with its own config.yaml; this command "
+                                    f"changes {describe(changes)}. A resume may change only "
+                                    f"{', '.join(changeable)}: for other settings start a new run "
+                                    f"(another run_dir)")
+
+
+def _carry(base: dict, plain: dict, key: str) -> None:
+    """base[key] = plain[key] (a dotted key) where the command's config has it and base has its
+    section."""
+    value = value_at(plain, key)
+    *sections, name = key.split(".")
+    target = base
+    for section in sections:
+        target = target.get(section) if isinstance(target, dict) else None
+    if value is not ABSENT and isinstance(target, dict):
+        target[name] = value
+
+
+def resume_changes(saved: dict, composed: dict, overrides: list[str] | None,
+                   original: list[str] | None,
+                   changeable: tuple[str, ...] = TRAINING_CHANGEABLE) -> list[tuple[str, object, object]]:
+    """(key, the run's value, the asked value) for every key outside `changeable` (sections or
+    dotted keys; a training run's by default) and PLACE_KEYS that the resume command sets to
+    another value than the run's config.yaml."""
+    if overrides is None:
+        return differences(saved, composed, set(leaves(composed)), changeable)
+    typed = [o for o in _parse(overrides) if _compared(o.key_or_group, changeable)]
     if not typed:
         return []
     keys = {o.key_or_group for o in typed if not _is_group(o.key_or_group)}
@@ -133,7 +189,7 @@ def resume_changes(saved: dict, composed: dict, overrides: list[str] | None,
         for o in typed:
             if _is_group(o.key_or_group):
                 keys |= group_keys(o.key_or_group, o.value())
-    return differences(saved, asked, keys)
+    return differences(saved, asked, keys, changeable)
 
 
 def group_keys(group: str, option) -> set[str]:
@@ -144,9 +200,10 @@ def group_keys(group: str, option) -> set[str]:
     return {key for key in set(with_option) | set(without) if with_option.get(key, ABSENT) != without.get(key, ABSENT)}
 
 
-def differences(saved: dict, asked: dict, keys) -> list[tuple[str, object, object]]:
+def differences(saved: dict, asked: dict, keys,
+                changeable: tuple[str, ...] = TRAINING_CHANGEABLE) -> list[tuple[str, object, object]]:
     out = []
-    for key in sorted(k for k in keys if _compared(k)):
+    for key in sorted(k for k in keys if _compared(k, changeable)):
         before, after = value_at(saved, key), value_at(asked, key)
         if before != after:
             out.append((key, before, after))
@@ -177,9 +234,15 @@ def leaves(tree, prefix: str = "") -> dict:
     return out
 
 
-def _compared(key: str) -> bool:
+def _compared(key: str, changeable: tuple[str, ...] = TRAINING_CHANGEABLE) -> bool:
     dotted = key.replace("/", ".")
-    return dotted.split(".")[0] not in CHANGEABLE_ON_RESUME + PLACE_KEYS and dotted not in CHANGEABLE_DEVICES
+    return dotted.split(".")[0] not in PLACE_KEYS and not any(_covers(c, dotted) for c in changeable)
+
+
+def _covers(changeable: str, key: str) -> bool:
+    """Whether the changeable section or key covers `key` (itself or a key inside it)."""
+    key = key.replace("/", ".")
+    return key == changeable or key.startswith(changeable + ".")
 
 
 def _is_group(key: str) -> bool:
