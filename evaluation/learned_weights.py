@@ -8,10 +8,16 @@ weights that ship with the repository, `evaluation.shipped_weights` (conf/task/e
 (`macarons_untrained`, `macarons_perfect_depth_untrained`) use fresh networks seeded with the
 top-level `seed` and need no file: the difference between a trained variant and its control is
 what learning adds.
+
+Each trajectory file of a learned policy records what it flew with (weights_record): the trained
+variants the weights file's path and sha256, the controls that they were untrained and their seed;
+a resumed evaluation reuses a trained variant's file only if its sha256 is the current file's
+(evaluation/reuse.py).
 """
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -34,11 +40,22 @@ class WeightsChoice:
 
     path: absolute path of the file; origin: "evaluation.weights" (given) or "shipped" (the
     repository's file, evaluation.weights not given); metadata: what the file says trained it
-    (None for a learner checkpoint or a bare state-dict file)."""
+    (None for a learner checkpoint or a bare state-dict file); sha256: the file's hex digest
+    when it was checked (what each trajectory file of a trained policy records)."""
 
     path: str
     origin: str
     metadata: dict | None = None
+    sha256: str | None = None
+
+
+def file_sha256(path) -> str:
+    """Hex SHA-256 of the file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def weights_path(given: str | None, shipped: str | None) -> tuple[Path, str]:
@@ -78,7 +95,25 @@ def choose_weights(given: str | None, shipped: str | None, models, preset: str |
         nets = Networks.load(path, models, preset)
     except (ValueError, FileNotFoundError) as error:
         raise ConfigError("evaluation.weights", str(error)) from error
-    return WeightsChoice(path=str(path), origin=origin, metadata=nets.metadata)
+    return WeightsChoice(path=str(path), origin=origin, metadata=nets.metadata, sha256=file_sha256(path))
+
+
+def weights_record(name: str, config) -> dict | None:
+    """The `weights` record of a trajectory file of policy `name` (config: an EvaluationConfig):
+    a trained policy's {"path", "sha256"} of the file it flies with; an untrained control's
+    {"path": None, "sha256": None, "untrained": True, "seed"} (fresh networks of that seed);
+    None for the other policies (no record)."""
+    if name in UNTRAINED_POLICIES:
+        return {"path": None, "sha256": None, "untrained": True, "seed": int(config.seed)}
+    if name not in TRAINED_POLICIES:
+        return None
+    choice = config.weights_used
+    if choice is not None and choice.sha256 is not None:
+        return {"path": choice.path, "sha256": choice.sha256}
+    # A config built without from_cfg (tests, tools): the file the planner loads, if any.
+    path = config.planner.weights if config.planner is not None else config.weights
+    exists = path is not None and Path(path).is_file()
+    return {"path": None if path is None else str(path), "sha256": file_sha256(path) if exists else None}
 
 
 def learned_policies(config) -> dict:

@@ -1,6 +1,8 @@
 """Outputs of an evaluation: trajectory files, results.json, a Markdown table, PNG curves.
 
-The trajectory file format is documented in docs/evaluation.md.
+The trajectory file format is documented in docs/evaluation.md; trajectory_record writes a file's
+content and trajectory_from_record rebuilds the Trajectory from it (a resumed evaluation reports
+the trajectories it reuses exactly as flown ones).
 """
 
 from __future__ import annotations
@@ -16,10 +18,11 @@ import numpy as np
 
 from evaluation.config import EvaluationConfig
 from evaluation.coverage import CoverageLengths
+from evaluation.learned_weights import weights_record
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
 from evaluation.metrics import mean_std
 from evaluation.runner import Trajectory
-from evaluation.trajectory_file import TRAJECTORY_FORMAT
+from evaluation.trajectory_file import TRAJECTORY_FORMAT, TrajectoryFileError
 
 CAMERA_CONVENTION = (
     "world_T_cam 4x4 maps camera to world coordinates; OpenCV camera axes "
@@ -55,8 +58,12 @@ def safe_name(text: str) -> str:
 
 
 def trajectory_filename(trajectory: Trajectory) -> str:
-    return (f"{safe_name(trajectory.scene_name)}__{trajectory.policy}"
-            f"__start{trajectory.start_number:02d}.json")
+    return item_filename(trajectory.scene_name, trajectory.policy, trajectory.start_number)
+
+
+def item_filename(scene_name: str, policy: str, start_number: int) -> str:
+    """The trajectory file's name of (scene, policy, start)."""
+    return f"{safe_name(scene_name)}__{policy}__start{start_number:02d}.json"
 
 
 def trajectory_record(trajectory: Trajectory, scene, config: EvaluationConfig,
@@ -75,6 +82,7 @@ def trajectory_record(trajectory: Trajectory, scene, config: EvaluationConfig,
             entry["coverage"] = float(trajectory.coverage[pose_number])
             pose_number += 1
         frames.append(entry)
+    weights = weights_record(trajectory.policy, config)
     return {
         "format": TRAJECTORY_FORMAT,
         "scene": scene_entry if scene_entry is not None
@@ -105,7 +113,39 @@ def trajectory_record(trajectory: Trajectory, scene, config: EvaluationConfig,
         "auc": trajectory.auc,
         "seconds": trajectory.seconds,
         **({} if trajectory.diagnostics is None else {"diagnostics": trajectory.diagnostics}),
+        **({} if weights is None else {"weights": weights}),
     }
+
+
+def trajectory_from_record(record: dict, source: str = "trajectory record") -> Trajectory:
+    """The Trajectory a trajectory file's content (read_trajectory) records, field for field as
+    run_trajectory returned it: the frames' world_T_cam (float64), which are pose frames, their
+    steps, the pose indices (int64), the coverage curve (float64), AUC, seconds, diagnostics.
+    Raises TrajectoryFileError, its message starting with `source` (the file), when a key is
+    missing or the frames disagree with the curve."""
+    try:
+        frames = record["frames"]
+        trajectory = Trajectory(
+            scene_name=str(record["scene"]["name"]), policy=str(record["policy"]),
+            start_number=int(record["start_number"]), start_pose=int(record["start_pose"]),
+            seed=int(record["seed"]),
+            frame_world_T_cam=np.asarray([frame["world_T_cam"] for frame in frames], dtype=np.float64),
+            frame_is_pose=np.asarray([frame["kind"] == "pose" for frame in frames], dtype=bool),
+            frame_step=np.asarray([frame["step"] for frame in frames], dtype=np.int64),
+            pose_indices=np.asarray(record["pose_indices"], dtype=np.int64),
+            coverage=np.asarray(record["coverage"], dtype=np.float64),
+            auc=float(record["auc"]), seconds=float(record["seconds"]),
+            diagnostics=record.get("diagnostics"))
+    except (KeyError, TypeError, ValueError) as error:
+        raise TrajectoryFileError(f"{source}: incomplete trajectory record ({type(error).__name__}: "
+                                  f"{error})") from error
+    poses = int(trajectory.frame_is_pose.sum())
+    if trajectory.frame_world_T_cam.shape != (len(frames), 4, 4) or not (
+            poses == len(trajectory.pose_indices) == len(trajectory.coverage)):
+        raise TrajectoryFileError(f"{source}: {len(frames)} frames of which {poses} pose frames, but "
+                                  f"{len(trajectory.pose_indices)} pose indices and {len(trajectory.coverage)} "
+                                  f"coverage values")
+    return trajectory
 
 
 def write_trajectory(folder: Path, trajectory: Trajectory, scene, config: EvaluationConfig,
@@ -194,9 +234,15 @@ def markdown_table(summary: dict, policies: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def learned_lines(learned: dict, gains: dict) -> str:
+def unrecorded_weights_line(count: int) -> str:
+    """What a resume says of the reused files of trained policies without a weights record."""
+    return f"{count} trajectory files carry no weights record; reused as flown with the configured weights"
+
+
+def learned_lines(learned: dict, gains: dict, unrecorded_weights: int = 0) -> str:
     """Markdown: the weights each learned policy flew with, and what learning adds (trained
-    minus untrained control, AUC averaged over the scenes where both flew)."""
+    minus untrained control, AUC averaged over the scenes where both flew); on a resume, how
+    many reused files of trained policies carry no weights record."""
     if not learned:
         return ""
     lines = ["", "Learned policies:", ""]
@@ -208,6 +254,8 @@ def learned_lines(learned: dict, gains: dict) -> str:
             lines.append(f"- `{name}`: untrained control, {entry['origin']}")
         if entry.get("note"):
             lines.append(f"  - warning: {entry['note']}")
+    if unrecorded_weights:
+        lines.append(f"- {unrecorded_weights_line(unrecorded_weights)}")
     for name, gain in gains.items():
         lines.append(f"- what learning adds to `{name}`: {gain['auc_gain_mean_over_scenes']:+.3f} AUC "
                      f"over `{gain['control']}` (mean over {len(gain['auc_gain_per_scene'])} scene(s))")
@@ -324,9 +372,10 @@ def results_line(trajectory: Trajectory) -> dict:
 
 
 def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: EvaluationConfig,
-                  scene_descriptions: dict) -> dict:
+                  scene_descriptions: dict, resumed: dict | None = None) -> dict:
     """results.json, results.md, coverage_<scene>.png and coverage_summary.png (every scene)
-    in run_dir; returns the paths."""
+    in run_dir; returns the paths. resumed: a resumed evaluation's evaluation.reuse.Reuse.summary()
+    (results.json's `resumed`), None for an evaluation flown whole."""
     run_dir.mkdir(parents=True, exist_ok=True)
     from evaluation.learned_weights import learned_policies, learning_gains
 
@@ -335,14 +384,16 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
     gains = learning_gains(summary, config.policies)
     results = {"config": config.as_dict(), "scenes_described": scene_descriptions, **summary,
                "learned_policies": learned, "learning_adds": gains,
+               **({} if resumed is None else {"resumed": resumed}),
                "trajectories": [results_line(t) for t in trajectories]}
+    unrecorded = len((resumed or {}).get("without_weights_record", ()))
     results_path = run_dir / "results.json"
     _write_json(results_path, results)
     table_path = run_dir / "results.md"
     table = ("# Surface coverage AUC (mean +- std over starts)\n\n"
              f"{config.n_starts} starts per scene, {config.steps} NBV steps, coverage variant "
              f"`{config.coverage.variant}`, {config.coverage.n_points} ground-truth points.\n\n"
-             + markdown_table(summary, config.policies) + learned_lines(learned, gains))
+             + markdown_table(summary, config.policies) + learned_lines(learned, gains, unrecorded))
     diagnostics = diagnostics_table(summary, config.policies)
     if diagnostics:
         table += ("\n# Learning diagnostics of the learned planners (ground truth, never trained on)\n\n"
