@@ -14,11 +14,14 @@ from evaluation.reports import write_reports
 from evaluation.runner import Trajectory
 
 
-def fly_in_process(scenes_config, config: EvaluationConfig, folder: Path, items, progress) -> list:
-    """Fly every item in this process, in order (workers=1); returns their ItemResults."""
+def fly_in_process(scenes_config, config: EvaluationConfig, folder: Path, items, progress, worker=None) -> list:
+    """Fly every item in this process, in order (workers=1); returns their ItemResults. worker:
+    an EvaluationWorker writing into `folder` whose scenes are already built (a resume's), else
+    a new one."""
     from evaluation.worker import EvaluationWorker
 
-    worker = EvaluationWorker(scenes_config, config, folder)
+    if worker is None:
+        worker = EvaluationWorker(scenes_config, config, folder)
     results = []
     with progress as advance:
         for item in items:
@@ -29,33 +32,44 @@ def fly_in_process(scenes_config, config: EvaluationConfig, folder: Path, items,
     return results
 
 
-def run_task(scenes_config, config: EvaluationConfig, run_dir: Path, stream=sys.stdout,
-             fly=fly_in_process) -> tuple[list[Trajectory], dict]:
+def run_task(scenes_config, config: EvaluationConfig, run_dir: Path, stream=None,
+             fly=fly_in_process, reuse=None) -> tuple[list[Trajectory], dict]:
     """Evaluate config.policies on the configured scenes; write into run_dir:
     trajectories/*.json (one per run, as it finishes), results.json, results.md,
     coverage_<scene>.png and coverage_summary.png. Returns the trajectories and paths.
 
     fly(scenes_config, config, folder, items, progress) flies the items (evaluation.worker)
     and returns their ItemResults in any order: fly_in_process, or macarons_launch.evaluate's Ray
-    actors for workers > 1. The results are put back in the serial order."""
+    actors for workers > 1. The results are put back in the serial order. reuse: a resumed
+    evaluation's evaluation.reuse.Reuse (plan_reuse of these items): only its `to_fly` are
+    flown, its `results` (rebuilt from their files) are reported with them."""
     from evaluation.learned_weights import announcements
     from evaluation.runner import Progress
     from evaluation.worker import evaluation_items
 
     run_dir = Path(run_dir)
+    stream = sys.stdout if stream is None else stream
     for line in announcements(config):
         print(line, file=stream)
     print(f"{len(scenes_config.scenes)} scene(s), {config.n_starts} start(s), {len(config.policies)} "
           f"policies", file=stream)
     items = evaluation_items(len(scenes_config.scenes), config)
-    progress = Progress(config.progress, len(items) * config.steps, stream=stream)
-    results = sorted(fly(scenes_config, config, run_dir / "trajectories", items, progress),
-                     key=lambda result: result.item.order)
+    reused, to_fly = [], items
+    if reuse is not None:
+        reused, to_fly = list(reuse.results), list(reuse.to_fly)
+        print(reuse.line(), file=stream)
+        warning = reuse.warning(config)
+        if warning:
+            print(warning, file=stream)
+    progress = Progress(config.progress, len(to_fly) * config.steps, stream=stream)
+    flown = fly(scenes_config, config, run_dir / "trajectories", to_fly, progress) if to_fly else []
+    results = sorted([*reused, *flown], key=lambda result: result.item.order)
     if [r.item.order for r in results] != list(range(len(items))):
         raise RuntimeError(f"{len(results)} trajectories came back for {len(items)} asked")
     trajectories = [result.trajectory for result in results]
     records = {result.trajectory.scene_name: result.scene_record for result in results}
-    paths = write_reports(run_dir, trajectories, config, records)
+    paths = write_reports(run_dir, trajectories, config, records,
+                          resumed=None if reuse is None else reuse.summary())
     print(paths["table"].read_text(), file=stream)
     print(f"results in {run_dir}", file=stream)
     return trajectories, paths

@@ -10,14 +10,33 @@ from macarons_launch.config import CONF
 def expand_aliases(argv: list[str]) -> list[str]:
     """Command-line shorthands Hydra cannot express: ``memory=<path>`` names the memory to
     use (``memory.url=<path>``), since ``memory`` itself is the preset's section of the
-    memory store's settings. A dict value (``memory={...}``) is left to Hydra."""
+    memory store's settings. A dict value (``memory={...}``) is left to Hydra. And
+    ``resume=<an evaluation's folder>`` without ``task=`` composes as that evaluation's task
+    (``task=evaluate`` added), so that its keys (``policy=[...]``) may be set."""
     expanded = []
     for arg in argv:
         key, sep, value = arg.partition("=")
         if sep and key in ("memory", "+memory", "++memory") and value and not value.startswith("{"):
             arg = f"memory.url={value}"
         expanded.append(arg)
+    resumed = [value for key, sep, value in (arg.partition("=") for arg in expanded) if sep and key == "resume"]
+    if resumed and not any(arg.partition("=")[0] in ("task", "+task", "++task") for arg in expanded):
+        if _saved_task(resumed[-1]) == "evaluate":
+            expanded.append("task=evaluate")
     return expanded
+
+
+def _saved_task(folder: str) -> str | None:
+    """The task_name of the run folder's config.yaml, None when there is none to read."""
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    saved = Path(folder).expanduser() / "config.yaml"
+    try:
+        return OmegaConf.load(saved).get("task_name") if saved.is_file() else None
+    except Exception:                          # unreadable: the launch itself says so
+        return None
 
 
 def command_line_error(argv: list[str]) -> str | None:

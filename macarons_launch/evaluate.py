@@ -1,12 +1,16 @@
 """task=evaluate: the evaluation's config read and checked, the run folder's config.yaml
 written, and evaluation.task.run_task called, in this process (workers=1) or over N Ray actors
 (workers > 1: the items of evaluation.worker spread over evaluation/actor.py's actors, each given
-its next item as soon as it returns one). Wiring only; what an item is and how it is flown lives
-in the evaluation room."""
+its next item as soon as it returns one). `resume=<evaluation folder>` continues that evaluation
+with its own config.yaml (run_folder.resolved_evaluation: it may change only its starts,
+policies, workers and progress bar) and reuses the trajectory files that match
+(evaluation/reuse.py), all checked before anything is written. Wiring only; what an item is and
+how it is flown lives in the evaluation room."""
 
 from __future__ import annotations
 
 import os
+from functools import partial
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -18,36 +22,53 @@ from macarons_launch.scene_checks import check_scene_files
 
 def evaluate_task(cfg: DictConfig, overrides=None) -> None:
     from evaluation.config import EvaluationConfig
+    from macarons_launch.run_folder import OVERRIDES, resolved_evaluation
     from scenes.config import ScenesConfig
     from workers.planner import PlannerSettings
 
-    plain = plain_config(cfg)
+    resumed = cfg.get("resume") is not None
+    if resumed:
+        plain, run_dir = resolved_evaluation(cfg, overrides)
+    else:
+        plain, run_dir = plain_config(cfg), run_dir_of(cfg)
     config = EvaluationConfig.from_cfg(plain, planners=PlannerSettings.from_cfg)
     scenes_config = ScenesConfig.from_cfg(plain)
     check_scene_files(scenes_config)
-    run_dir = run_dir_of(cfg)
     saved = run_dir / "config.yaml"
     other = OmegaConf.load(saved).get("task_name") if saved.is_file() else None
     if other not in (None, "evaluate"):
         raise ConfigError("run_dir", f"{run_dir} holds a task={other} run; an evaluation would overwrite its "
                                      f"config.yaml: use another run_dir")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-
     workers = optional(integer, plain.get("workers"), "workers", minimum=1)
     if workers is None:
         workers = os.cpu_count() or 1           # evaluation's default: every core
-    from evaluation.task import run_task
+    reuse = None
+    if resumed:
+        from evaluation.reuse import plan_reuse
+        from evaluation.worker import evaluation_items
+
+        # Every existing trajectory file is checked before anything is written.
+        reuse = plan_reuse(scenes_config, config, run_dir / "trajectories",
+                           evaluation_items(len(scenes_config.scenes), config))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
+    if overrides is not None and not resumed:
+        # The command that made the evaluation: a resume's overrides are read as changes to it.
+        (run_dir / OVERRIDES).write_text(OmegaConf.to_yaml(OmegaConf.create(list(overrides))))
+
+    from evaluation.task import fly_in_process, run_task
     from macarons_launch.devices import placement
 
     # The learned planners fly on explorer.device; each Ray actor asks for its share of the GPUs.
     device = config.planner.explorer.device if config.planner is not None else "cpu"
     evaluator = placement("explorer", device, dict(plain.get("ray") or {}), workers, joined=False)
     if workers == 1:
-        run_task(scenes_config, config, run_dir)
+        fly = fly_in_process if reuse is None else partial(fly_in_process, worker=reuse.worker)
+        run_task(scenes_config, config, run_dir, fly=fly, reuse=reuse)
     else:
         print(f"evaluation over {workers} Ray actors", flush=True)
-        run_task(scenes_config, config, run_dir, fly=fly_on_ray(workers, run_dir, evaluator))
+        run_task(scenes_config, config, run_dir, fly=fly_on_ray(workers, run_dir, evaluator),
+                 reuse=None if reuse is None else reuse.without_worker())
 
 
 def fly_on_ray(workers: int, run_dir, placement: dict | None = None):

@@ -56,15 +56,13 @@ ABSENT = _Absent()
 def task_of(cfg) -> str | None:
     """The task to run: the command's, or on a resume the run's (a task=replay run resumed
     without `task=replay` on the command line stays a replay, not a training run writing into
-    the memory it replays; a `task=` that differs is refused with the other keys it changes)."""
+    the memory it replays; an evaluation resumed stays an evaluation; a `task=` that differs is
+    refused with the other keys it changes)."""
     resume = cfg.get("resume")
     if resume is None:
         return cfg.get("task_name")
     saved = Path(str(resume)).expanduser().resolve() / "config.yaml"
-    task = OmegaConf.load(saved).get("task_name") if saved.is_file() else cfg.get("task_name")
-    if task == "evaluate":
-        raise ConfigError("resume", f"{saved.parent} holds an evaluation: there is nothing to continue")
-    return task
+    return OmegaConf.load(saved).get("task_name") if saved.is_file() else cfg.get("task_name")
 
 
 def resolved_config(cfg, overrides: list[str] | None) -> tuple[dict, Path, bool]:

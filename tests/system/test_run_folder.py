@@ -7,11 +7,9 @@ import json
 import subprocess
 import sys
 
-import pytest
 import torch
 from omegaconf import OmegaConf
 
-from macarons_config.errors import ConfigError
 from macarons_launch.tasks import EXIT_BAD_CONFIG, dispatch
 from macarons_launch.run_folder import OVERRIDES, task_of
 from learner.checkpoint import FORMAT
@@ -120,5 +118,5 @@ def test_a_resume_runs_the_runs_own_task(tmp_path, capsys):
     assert snapshot(replay) == before
     (replay / "config.yaml").write_text((replay / "config.yaml").read_text().replace("task_name: replay",
                                                                                    "task_name: evaluate"))
-    with pytest.raises(ConfigError, match="holds an evaluation"):
-        task_of(compose_config(f"resume={replay}"))
+    # An evaluation resumed stays an evaluation (tests/evaluation/test_eval_resume.py).
+    assert task_of(compose_config(f"resume={replay}")) == "evaluate"
