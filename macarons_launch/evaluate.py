@@ -39,6 +39,12 @@ def evaluate_task(cfg: DictConfig, overrides=None) -> None:
     if other not in (None, "evaluate"):
         raise ConfigError("run_dir", f"{run_dir} holds a task={other} run; an evaluation would overwrite its "
                                      f"config.yaml: use another run_dir")
+    flown = sorted((run_dir / "trajectories").glob("*.json")) if not resumed else []
+    if flown:
+        # A new evaluation would write over the files of this one, one by one as it flies.
+        raise ConfigError("run_dir", f"{run_dir} holds an evaluation ({len(flown)} trajectory files); continue or "
+                                     f"extend it with resume={run_dir} (it may change evaluation.n_starts, policy, "
+                                     f"workers, evaluation.progress), or use another run_dir")
     workers = optional(integer, plain.get("workers"), "workers", minimum=1)
     if workers is None:
         workers = os.cpu_count() or 1           # evaluation's default: every core

@@ -202,3 +202,10 @@ def test_a_trained_policys_file_records_its_weights_and_is_refused_when_they_cha
             in (folder / "results.md").read_text())
     assert results(folder)["resumed"]["without_weights_record"] == [path.name]
     assert path.read_bytes() == unrecorded
+
+
+def test_a_new_evaluation_into_an_evaluations_folder_is_refused_and_writes_nothing(copy, capfd):
+    before = snapshot(copy)
+    assert launch(*FIRST, "evaluation.n_starts=2", f"run_dir={copy}") == EXIT_BAD_CONFIG
+    assert f"resume={copy}" in capfd.readouterr().err
+    assert snapshot(copy) == before
