@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -28,6 +29,9 @@ COLUMNS = ("auc", "occupancy_auroc", "occupancy_accuracy", "gain_spearman")
 
 
 def evaluate(policy: str, weights: str | None, args, run_dir: Path) -> dict:
+    # This benchmark's own folder: a run again measures again (an evaluation refuses a folder
+    # that holds one).
+    shutil.rmtree(run_dir, ignore_errors=True)
     command = [sys.executable, "launch.py", f"preset={args.preset}", "task=evaluate", f"scene={args.scene}",
                f"policy=[{policy}]", f"evaluation.n_starts={args.starts}", f"workers={args.workers}",
                f"run_dir={run_dir}"]

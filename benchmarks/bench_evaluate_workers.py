@@ -16,6 +16,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -63,6 +64,7 @@ def main() -> None:
     seconds = {}
     for workers in (1, args.workers):
         run_dir = out / f"workers{workers}"
+        shutil.rmtree(run_dir, ignore_errors=True)       # this benchmark's own folder: measure afresh
         command = [sys.executable, "launch.py", *common, f"workers={workers}", f"run_dir={run_dir}"]
         began = time.perf_counter()
         done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
