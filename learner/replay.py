@@ -120,7 +120,7 @@ def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: to
     if cfg.hint_planes:
         hint = plane_sweep_hint(target, loss_sources, target_pose, loss_poses, K,
                                 plane_depths(cfg.d_min, cfg.d_max, cfg.hint_planes, device=device, spacing="log"),
-                                cfg.ssim_weight)
+                                cfg.ssim_weight, cfg.hint_window)
     return depth_loss(prediction, target, loss_sources, target_pose, loss_poses, K, cfg.d_min, cfg.d_max,
                       cfg.ssim_weight, cfg.smoothness_weight, spacing=cfg.output_spacing,
                       automask=cfg.automask, hint=hint).total

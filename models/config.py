@@ -8,6 +8,8 @@ network is resolution-agnostic (the image comes from the ``camera:`` section).
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
@@ -65,6 +67,7 @@ class DepthNetConfig:
     photometric_cost: bool = False   # an RGB plane-sweep cost beside the feature cost (MonoRec)
     automask: bool = False           # loss ignores pixels no warp explains better than none (Monodepth2)
     hint_planes: int = 0             # planes of the Depth Hints sweep in the loss (log-spaced); 0: no hints
+    hint_window: int = 1             # the sweep picks each pixel's plane by its error averaged over w x w pixels
 
     def validate(self, prefix: str = "models.depth"):
         for name in ("encoder_width", "num_planes", "num_sources", "d_min", "d_max"):
@@ -90,6 +93,8 @@ class DepthNetConfig:
         _positive(prefix, "soft_argmin_sharpness", self.soft_argmin_sharpness)
         if self.hint_planes < 0 or self.hint_planes == 1:
             raise ConfigError(f"{prefix}.hint_planes", f"must be 0 (no hints) or >= 2, got {self.hint_planes}")
+        if self.hint_window < 1 or self.hint_window % 2 == 0:
+            raise ConfigError(f"{prefix}.hint_window", f"must be an odd number >= 1, got {self.hint_window}")
         if not 0.0 < self.point_fraction <= 1.0:
             raise ConfigError(f"{prefix}.point_fraction",
                               f"must be in (0, 1], got {self.point_fraction}")
@@ -226,3 +231,18 @@ class ModelsConfig:
     def from_cfg(cls, cfg: Mapping[str, Any]) -> "ModelsConfig":
         """From the composed config as a plain dict (reads only ``models``)."""
         return cls.from_dict(cfg.get("models"))
+
+
+def config_defaults(config) -> dict:
+    """The default value of every field of a (nested) config dataclass that has one, nested as
+    dataclasses.asdict nests the config (models.weights_file.config_differences)."""
+    out = {}
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        if dataclasses.is_dataclass(value):
+            out[field.name] = config_defaults(value)
+        elif field.default is not dataclasses.MISSING:
+            out[field.name] = field.default
+        elif field.default_factory is not dataclasses.MISSING:
+            out[field.name] = field.default_factory()
+    return out

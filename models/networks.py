@@ -55,13 +55,15 @@ class Networks:
         the message."""
         from dataclasses import asdict
 
+        from .config import config_defaults
         from .weights_file import WeightsFileError, config_differences, fit_problems, read_weights
 
         path = Path(path)
         state_dicts, metadata = read_weights(path)
         nets = cls.fresh(config)
         shapes = fit_problems(state_dicts, nets.state_dicts())
-        settings = [] if metadata is None else config_differences(metadata.get("models"), asdict(config))
+        settings = [] if metadata is None else config_differences(metadata.get("models"), asdict(config),
+                                                                   defaults=config_defaults(config))
         if shapes or settings:
             # One line (a launch prints it and exits 2): the first differences of each kind.
             parts = []

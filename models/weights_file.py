@@ -143,17 +143,25 @@ def fit_problems(state_dicts: Mapping[str, Mapping[str, torch.Tensor]],
     return problems
 
 
-def config_differences(in_file: Any, configured: Any, prefix: str = "models") -> list[str]:
-    """The keys whose values differ between two nested config dicts, as 'key: file X, configured Y'."""
+def config_differences(in_file: Any, configured: Any, prefix: str = "models",
+                       defaults: Mapping[str, Any] | None = None) -> list[str]:
+    """The keys whose values differ between two nested config dicts, as 'key: file X, configured Y'.
+
+    defaults: the same nesting, each key's default value where it has one. A key absent from the
+    file but configured to its default is no difference: the file was written before the key
+    existed, and a key's default is the behaviour from before it (a new option starts off)."""
     if isinstance(in_file, Mapping) and isinstance(configured, Mapping):
+        defaults = defaults if isinstance(defaults, Mapping) else {}
         out = []
         for key in sorted(set(in_file) | set(configured), key=str):
             if key not in in_file:
+                if key in defaults and not config_differences(defaults[key], configured[key]):
+                    continue
                 out.append(f"{prefix}.{key}: absent from the file, configured {configured[key]!r}")
             elif key not in configured:
                 out.append(f"{prefix}.{key}: file {in_file[key]!r}, not a configured key")
             else:
-                out.extend(config_differences(in_file[key], configured[key], f"{prefix}.{key}"))
+                out.extend(config_differences(in_file[key], configured[key], f"{prefix}.{key}", defaults.get(key)))
         return out
     # YAML and asdict may give a list where the other gives a tuple.
     same = (list(in_file) == list(configured) if isinstance(in_file, (list, tuple))

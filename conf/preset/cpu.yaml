@@ -48,6 +48,7 @@ models:
     photometric_cost: true
     automask: true
     hint_planes: 32
+    hint_window: 1
   history:
     elevation_bins: 7
     azimuth_bins: 14

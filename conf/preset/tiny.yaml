@@ -47,6 +47,7 @@ models:
     photometric_cost: true
     automask: true
     hint_planes: 8
+    hint_window: 1
   history:
     elevation_bins: 7
     azimuth_bins: 14

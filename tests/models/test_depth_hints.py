@@ -92,3 +92,46 @@ def test_depth_recipe_keys_are_checked():
         DepthNetConfig.from_dict({"soft_argmin": True, "plane_spacing": "log", "output_spacing": "inverse"})
     with pytest.raises(ConfigError, match="hint_planes"):
         DepthNetConfig.from_dict({"hint_planes": 1})
+
+
+def test_a_windowed_sweep_picks_the_plane_of_the_lowest_patch_error():
+    from models.depth_loss import reprojection_errors
+
+    rgb, _, poses = fronto_parallel_views()
+    generator = torch.Generator().manual_seed(0)
+    rgb = (rgb + 0.08 * torch.randn(rgb.shape, generator=generator)).clamp(0, 1)   # single pixels mislead
+    K = intrinsics(36, 64, batch_shape=(1,))
+    planes = plane_depths(0.5, 8.0, 12, spacing="log")
+    args = (rgb[:1], rgb[None, 1:], poses[:1], poses[None, 1:], K)
+    errors = torch.stack([reprojection_errors(torch.full((1, 1, 36, 64), float(d)), *args).min(dim=1).values[0]
+                          for d in planes]).numpy()                                   # (D, H, W)
+    winners = {}
+    for window in (1, 5):
+        half = window // 2
+        score = np.empty_like(errors)
+        for i in range(36):
+            for j in range(64):
+                patch = errors[:, max(i - half, 0):i + half + 1, max(j - half, 0):j + half + 1]
+                score[:, i, j] = patch.reshape(len(planes), -1).mean(axis=1)
+        winner = winners[window] = score.argmin(axis=0)
+        depth, error = plane_sweep_hint(*args, planes, window=window)
+        np.testing.assert_allclose(depth[0, 0].numpy(), planes.numpy()[winner], rtol=1e-6)
+        np.testing.assert_allclose(error[0].numpy(), np.take_along_axis(errors, winner[None], 0)[0], rtol=1e-5,
+                                   atol=1e-6)
+    assert (winners[1] != winners[5]).mean() > 0.05          # the window changes what wins
+    with pytest.raises(ValueError, match="odd"):
+        plane_sweep_hint(*args, planes, window=4)
+    with pytest.raises(ConfigError, match="hint_window"):
+        DepthNetConfig(hint_planes=8, hint_window=2).validate()
+
+
+def test_a_weights_file_from_before_a_key_fits_while_the_key_keeps_its_default():
+    from models.weights_file import config_differences
+
+    in_file = {"depth": {"hint_planes": 32}}
+    defaults = {"depth": {"hint_planes": 0, "hint_window": 1}}
+    assert config_differences(in_file, {"depth": {"hint_planes": 32, "hint_window": 1}}, defaults=defaults) == []
+    assert config_differences(in_file, {"depth": {"hint_planes": 32, "hint_window": 5}}, defaults=defaults) == [
+        "models.depth.hint_window: absent from the file, configured 5"]
+    assert config_differences(in_file, {"depth": {"hint_planes": 32, "hint_window": 1}}) == [
+        "models.depth.hint_window: absent from the file, configured 1"]
