@@ -16,7 +16,7 @@ from torch import nn
 
 from .blocks import TransformerLayer, initialise
 from .config import OccupancyNetConfig
-from .point_sets import as_point_mask, hash_subsample, knn
+from .point_sets import as_point_mask, hash_subsample, knn, knn_tree
 
 
 def masked_max(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -94,14 +94,21 @@ class OccupancyNet(nn.Module):
         cloud, cloud_mask = hash_subsample(surface, mask, 1, capacity=cfg.global_points,
                                            seed=cfg.num_scales)
         global_feature = self.global_encoder(cloud, cloud_mask)               # (B, G)
+        # On CPU one KD-tree per scale finds every query's neighbours; elsewhere cdist + topk
+        # runs a chunk at a time.
+        neighbours = ([knn_tree(query, points, points_mask, cfg.k) for points, points_mask in scales]
+                      if query.device.type == "cpu" else None)
         # Queries go through the local pipeline a chunk at a time, which bounds
         # the (chunk, k, width) activations at inference over all proxies.
         outputs = []
         for start in range(0, query.shape[1], cfg.knn_chunk):
             block = query[:, start:start + cfg.knn_chunk]
             parts = []
-            for encoder, (points, points_mask) in zip(self.local, scales):
-                offsets, found = knn(block, points, points_mask, cfg.k, cfg.knn_chunk)
+            for scale, (encoder, (points, points_mask)) in enumerate(zip(self.local, scales)):
+                if neighbours is not None:
+                    offsets, found = (part[:, start:start + cfg.knn_chunk] for part in neighbours[scale])
+                else:
+                    offsets, found = knn(block, points, points_mask, cfg.k, cfg.knn_chunk)
                 parts.append(encoder(offsets, found))
             parts.append(global_feature[:, None].expand(-1, block.shape[1], -1))
             parts.append(self.point(block))

@@ -94,3 +94,32 @@ def knn(queries: torch.Tensor, points: torch.Tensor, mask: torch.Tensor, k: int,
         offsets = torch.cat([offsets, offsets.new_zeros(batch, num_queries, pad, 3)], dim=2)
         found = torch.cat([found, found.new_zeros(batch, num_queries, pad)], dim=2)
     return offsets, found
+
+
+def knn_tree(queries: torch.Tensor, points: torch.Tensor, mask: torch.Tensor, k: int):
+    """knn for CPU tensors by a KD-tree per cloud (scipy): the same (offsets, found) as knn up
+    to the order of each query's neighbours (which the set encoders do not see) and ties.
+
+    On a CPU core cdist + topk costs O(Q S) per scale and was half the occupancy forward of the
+    cpu preset; the tree is O((Q + S) log S). No gradient flows through the neighbour search
+    in either (offsets are inputs to the networks)."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    if queries.device.type != "cpu":
+        raise ValueError(f"knn_tree runs on CPU tensors, got {queries.device}")
+    batch, num_queries, _ = queries.shape
+    take = min(k, points.shape[1])
+    offsets = queries.new_zeros(batch, num_queries, k, 3)
+    found = torch.zeros(batch, num_queries, k, dtype=torch.bool)
+    for b in range(batch):
+        valid = points[b][mask[b]]
+        count = min(take, valid.shape[0])
+        if count == 0 or num_queries == 0:
+            continue
+        tree = cKDTree(valid.detach().numpy().astype(np.float64))
+        _, index = tree.query(queries[b].detach().numpy().astype(np.float64), k=count)
+        index = torch.from_numpy(np.asarray(index, dtype=np.int64).reshape(num_queries, count))
+        offsets[b, :, :count] = queries[b][:, None] - valid[index]
+        found[b, :, :count] = True
+    return offsets, found

@@ -4,7 +4,7 @@ import torch
 
 from models.config import OccupancyNetConfig
 from models.occupancy_net import OccupancyNet
-from models.point_sets import as_point_mask, hash_subsample, knn
+from models.point_sets import as_point_mask, hash_subsample, knn, knn_tree
 
 TINY = OccupancyNetConfig(k=8, surface_points=2048, local_width=16, local_heads=2, local_layers=1,
                           global_points=256, global_width=16, point_width=16, history_width=16,
@@ -31,6 +31,41 @@ def test_knn_matches_brute_force_and_respects_the_mask():
     offsets, found = knn(queries, points, few, k=5)
     assert found[..., :3].all() and not found[..., 3:].any()
     assert offsets[..., 3:, :].abs().max() == 0
+
+
+def _by_distance(offsets, found):
+    distance = offsets.norm(dim=-1).masked_fill(~found, float("inf"))
+    order = distance.argsort(dim=-1)
+    return torch.gather(offsets, 2, order[..., None].expand_as(offsets)), torch.gather(found, 2, order)
+
+
+def test_the_kd_tree_knn_finds_the_brute_force_neighbours():
+    generator = torch.Generator().manual_seed(1)
+    queries = torch.rand(3, 200, 3, generator=generator)
+    points = torch.rand(3, 300, 3, generator=generator)
+    mask = torch.rand(3, 300, generator=generator) < 0.6
+    mask[1, 4:] = False                 # fewer valid points than k
+    mask[2] = False                     # an empty cloud
+    for k in (1, 8):
+        expected, expected_found = _by_distance(*knn(queries, points, mask, k, chunk=64))
+        ours, ours_found = _by_distance(*knn_tree(queries, points, mask, k))
+        assert torch.equal(ours_found, expected_found)
+        torch.testing.assert_close(ours, expected, rtol=0, atol=1e-6)
+    assert not knn_tree(queries, points, mask, 8)[1][2].any()
+
+
+def test_the_occupancy_forward_on_cpu_equals_its_cdist_path(monkeypatch):
+    import models.occupancy_net as occupancy_net
+
+    torch.manual_seed(0)
+    net = OccupancyNet(TINY).eval()
+    query, surface = torch.rand(2, 150, 3), torch.rand(2, 500, 3)
+    counts, history = torch.tensor([500, 37]), torch.rand(2, 150, TINY.history_features)
+    with torch.no_grad():
+        tree_path = net(query, surface, counts, history)
+        monkeypatch.setattr(occupancy_net, "knn_tree", lambda q, p, m, k: knn(q, p, m, k, TINY.knn_chunk))
+        cdist_path = net(query, surface, counts, history)
+    torch.testing.assert_close(tree_path, cdist_path, rtol=0, atol=1e-5)
 
 
 def test_hash_subsample_is_order_free_and_keeps_the_right_count():
