@@ -1,15 +1,17 @@
 """The recipe of the shipped cpu weights in one command: depth pretraining on procedural flights,
 then occupancy and coverage on the perfect-depth track, then the weights file.
 
-    python -m macarons_launch.recipe [--runs runs] [--out weights/macarons-cpu.pt] [--seed N] [--dry-run]
+    python -m macarons_launch.recipe [--runs runs] [--out weights/macarons-cpu.pt] [--seed 1]
+        [--depth-seed N] [--dry-run]
 
 It runs, one after the other, the five commands docs/system.md gives ("How the shipped weights
 were trained"; a test keeps the two the same), each in its own run folder under --runs, and
 times each stage. A stage whose output is already there (the run's summary.json, or the
 exported file) is skipped, so a recipe stopped midway continues where it stopped; a stage that
-fails stops the recipe with its exit status. `--seed N` adds `seed=N` to the two launches that
-fly or train (the spread over seeds: docs/weights.md). Writes <runs>/recipe.json: the commands,
-each stage's minutes and the total.
+fails stops the recipe with its exit status. `--seed N` is the occupancy-and-coverage stage's
+`seed=N` (default 1, the shipped file's; the spread over seeds: docs/weights.md), `--depth-seed N`
+the depth flights' and training's (default: the config's, 0, as for the shipped file). Writes
+<runs>/recipe.json: the commands, each stage's minutes and the total.
 """
 
 from __future__ import annotations
@@ -56,17 +58,25 @@ class Stage:
         return self.run_dir is not None and (self.run_dir / "config.yaml").exists() and not self.done()
 
 
-def recipe_stages(runs: Path, out: Path, seed: int | None = None) -> list[Stage]:
-    """The recipe's stages, in order, with run folders under `runs` and the weights file `out`."""
+SHIPPED_SEED = 1
+
+
+def recipe_stages(runs: Path, out: Path, seed: int | None = SHIPPED_SEED,
+                  depth_seed: int | None = None) -> list[Stage]:
+    """The recipe's stages, in order, with run folders under `runs` and the weights file `out`;
+    seed / depth_seed: `seed=N` of the occupancy-and-coverage stage / of the depth stage's two
+    launches (None: the config's)."""
     flights, depth, depth_file, perfect = (runs / "depth-flights", runs / "depth-train", runs / "depth-only.pt",
                                            runs / "pd-distant")
+    depth_seeded = () if depth_seed is None else (f"seed={depth_seed}",)
     seeded = () if seed is None else (f"seed={seed}",)
     return [
-        Stage("depth flights", (LAUNCH, "workers=2", "replay=frozen", "budget.trajectories=3", *seeded,
+        Stage("depth flights", (LAUNCH, "workers=2", "replay=frozen", "budget.trajectories=3", *depth_seeded,
                                 f"run_dir={flights}"), flights / "summary.json", flights),
         Stage("depth training", (LAUNCH, "task=replay", f"memory={flights / 'memory.zarr'}", "replay.depth=8",
                                  "replay.occupancy=0", "replay.coverage=0", "learner.batch.depth=4",
-                                 "learner.lr.depth=2e-4", "budget.minutes=68", *seeded, f"run_dir={depth}"),
+                                 "learner.lr.depth=2e-4", "budget.minutes=68", *depth_seeded,
+                                 f"run_dir={depth}"),
               depth / "summary.json", depth),
         Stage("depth export", (*EXPORT.split(), str(depth / "checkpoints" / "latest.pt"), str(depth_file)),
               depth_file),
@@ -119,10 +129,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m macarons_launch.recipe", description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=Path, default=Path("runs"), help="folder of the stages' run folders")
     parser.add_argument("--out", type=Path, default=Path("weights/macarons-cpu.pt"), help="the weights file")
-    parser.add_argument("--seed", type=int, default=None, help="seed=N for the launches (default: the config's)")
+    parser.add_argument("--seed", type=int, default=SHIPPED_SEED,
+                        help=f"seed=N of the occupancy-and-coverage stage (default {SHIPPED_SEED}, the shipped file's)")
+    parser.add_argument("--depth-seed", type=int, default=None,
+                        help="seed=N of the depth flights and training (default: the config's)")
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     args = parser.parse_args(argv)
-    stages = recipe_stages(args.runs, args.out, args.seed)
+    stages = recipe_stages(args.runs, args.out, args.seed, args.depth_seed)
     if args.dry_run:
         for stage in stages:
             print(stage.command())

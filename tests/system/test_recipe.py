@@ -26,8 +26,9 @@ def _documented_commands() -> list[list[str]]:
 def test_the_recipe_runs_the_documented_commands():
     stages = recipe_stages(Path("runs"), Path("weights/macarons-cpu.pt"))
     assert [shlex.split(stage.command()) for stage in stages] == _documented_commands()
-    seeded = recipe_stages(Path("runs"), Path("weights/macarons-cpu.pt"), seed=3)
-    assert [s.arguments.count("seed=3") for s in seeded] == [1, 1, 0, 1, 0]
+    seeded = recipe_stages(Path("runs"), Path("weights/macarons-cpu.pt"), seed=3, depth_seed=4)
+    assert [s.arguments.count("seed=3") for s in seeded] == [0, 0, 0, 1, 0]
+    assert [s.arguments.count("seed=4") for s in seeded] == [1, 1, 0, 0, 0]
 
 
 def _stage(tmp_path, name, code, output, run_dir=None):
