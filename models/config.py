@@ -150,6 +150,7 @@ class OccupancyNetConfig:
     head_layers: int = 3
     sh_degrees: int = 8              # must match models.history.sh_degrees
     knn_chunk: int = 4096            # queries per chunk (kNN and local features; memory bound)
+    knn: str = "cdist"               # neighbour search on CPU: "cdist" (+ topk, per chunk) or "tree" (scipy)
 
     @property
     def history_features(self) -> int:
@@ -157,7 +158,10 @@ class OccupancyNetConfig:
 
     def validate(self, prefix: str = "models.occupancy"):
         for f in fields(self):
-            _positive(prefix, f.name, getattr(self, f.name))
+            if f.name != "knn":
+                _positive(prefix, f.name, getattr(self, f.name))
+        if self.knn not in ("cdist", "tree"):
+            raise ConfigError(f"{prefix}.knn", f"must be 'cdist' or 'tree', got {self.knn!r}")
         if self.downsample < 2 and self.num_scales > 1:
             raise ConfigError(f"{prefix}.downsample", "must be >= 2 with several scales")
         if self.local_width % self.local_heads:

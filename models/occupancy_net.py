@@ -94,10 +94,12 @@ class OccupancyNet(nn.Module):
         cloud, cloud_mask = hash_subsample(surface, mask, 1, capacity=cfg.global_points,
                                            seed=cfg.num_scales)
         global_feature = self.global_encoder(cloud, cloud_mask)               # (B, G)
-        # On CPU one KD-tree per scale finds every query's neighbours; elsewhere cdist + topk
-        # runs a chunk at a time.
+        # knn "tree" on CPU: one KD-tree per scale finds every query's neighbours, the same ones
+        # as cdist + topk (a chunk at a time) but in another order, which moves the outputs by
+        # float rounding and can flip a planner's close call: "cdist" stays the default so that
+        # the shipped table (docs/weights.md) is reproduced decision for decision.
         neighbours = ([knn_tree(query, points, points_mask, cfg.k) for points, points_mask in scales]
-                      if query.device.type == "cpu" else None)
+                      if cfg.knn == "tree" and query.device.type == "cpu" else None)
         # Queries go through the local pipeline a chunk at a time, which bounds
         # the (chunk, k, width) activations at inference over all proxies.
         outputs = []

@@ -59,6 +59,7 @@ models:
     head_layers: 3
     sh_degrees: 8
     knn_chunk: 4096
+    knn: cdist               # "tree": scipy KD-tree on CPU, 1.2x faster cpu-preset steps, same neighbours (docs/models.md)
   coverage:
     width: 256
     heads: 4

@@ -54,18 +54,25 @@ def test_the_kd_tree_knn_finds_the_brute_force_neighbours():
     assert not knn_tree(queries, points, mask, 8)[1][2].any()
 
 
-def test_the_occupancy_forward_on_cpu_equals_its_cdist_path(monkeypatch):
+def test_the_occupancy_forward_with_the_tree_knn_equals_the_cdist_one(monkeypatch):
+    from dataclasses import replace
+
     import models.occupancy_net as occupancy_net
 
+    calls = []
+    monkeypatch.setattr(occupancy_net, "knn_tree", lambda *args: calls.append(1) or knn_tree(*args))
     torch.manual_seed(0)
     net = OccupancyNet(TINY).eval()
+    tree = OccupancyNet(replace(TINY, knn="tree")).eval()
+    tree.load_state_dict(net.state_dict())
     query, surface = torch.rand(2, 150, 3), torch.rand(2, 500, 3)
     counts, history = torch.tensor([500, 37]), torch.rand(2, 150, TINY.history_features)
     with torch.no_grad():
-        tree_path = net(query, surface, counts, history)
-        monkeypatch.setattr(occupancy_net, "knn_tree", lambda q, p, m, k: knn(q, p, m, k, TINY.knn_chunk))
-        cdist_path = net(query, surface, counts, history)
-    torch.testing.assert_close(tree_path, cdist_path, rtol=0, atol=1e-5)
+        torch.testing.assert_close(tree(query, surface, counts, history), net(query, surface, counts, history),
+                                   rtol=0, atol=1e-5)
+    assert len(calls) == TINY.num_scales          # the tree net searched with the tree, the other did not
+    with pytest.raises(Exception, match="models.occupancy.knn"):
+        replace(TINY, knn="ball").validate()
 
 
 def test_hash_subsample_is_order_free_and_keeps_the_right_count():
