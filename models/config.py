@@ -250,3 +250,16 @@ def config_defaults(config) -> dict:
         elif field.default_factory is not dataclasses.MISSING:
             out[field.name] = field.default_factory()
     return out
+
+
+# Keys that only the training loss reads: a weights file fits whatever they are (a fine-tune may
+# change its loss); every other key shapes what the networks compute or how it is read.
+LOSS_ONLY_KEYS = {"depth": ("ssim_weight", "smoothness_weight", "automask", "hint_planes", "hint_window")}
+
+
+def without_loss_only_keys(models: Mapping[str, Any] | None) -> Mapping[str, Any] | None:
+    """A models config dict (asdict or a weights file's metadata) without LOSS_ONLY_KEYS."""
+    if not isinstance(models, Mapping):
+        return models
+    return {section: ({k: v for k, v in values.items() if k not in LOSS_ONLY_KEYS.get(section, ())}
+                      if isinstance(values, Mapping) else values) for section, values in models.items()}

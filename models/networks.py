@@ -55,15 +55,16 @@ class Networks:
         the message."""
         from dataclasses import asdict
 
-        from .config import config_defaults
+        from .config import config_defaults, without_loss_only_keys
         from .weights_file import WeightsFileError, config_differences, fit_problems, read_weights
 
         path = Path(path)
         state_dicts, metadata = read_weights(path)
         nets = cls.fresh(config)
         shapes = fit_problems(state_dicts, nets.state_dicts())
-        settings = [] if metadata is None else config_differences(metadata.get("models"), asdict(config),
-                                                                   defaults=config_defaults(config))
+        settings = [] if metadata is None else config_differences(
+            without_loss_only_keys(metadata.get("models")), without_loss_only_keys(asdict(config)),
+            defaults=config_defaults(config))
         if shapes or settings:
             # One line (a launch prints it and exits 2): the first differences of each kind.
             parts = []

@@ -97,3 +97,14 @@ def test_the_key_must_be_a_path_or_null():
     with pytest.raises(ConfigError, match="learner.initial_weights"):
         LearnerConfig.from_dict({"initial_weights": 3})
     assert LearnerConfig.from_dict({"initial_weights": None}).initial_weights is None
+
+
+def test_a_fine_tune_may_change_the_loss_but_not_what_the_networks_compute(compose_tiny):
+    from models.config import ModelsConfig
+
+    loss = ModelsConfig.from_cfg(compose_tiny("preset=cpu", "models.depth.hint_window=5",
+                                              "models.depth.ssim_weight=0.5", "models.depth.automask=false"))
+    assert checked_initial_weights(str(SHIPPED_CPU), loss, "cpu") == SHIPPED_CPU.resolve()
+    planes = ModelsConfig.from_cfg(compose_tiny("preset=cpu", "models.depth.plane_spacing=inverse"))
+    with pytest.raises(ConfigError, match=r"models.depth.plane_spacing: file 'log', configured 'inverse'"):
+        checked_initial_weights(str(SHIPPED_CPU), planes, "cpu")
