@@ -109,8 +109,7 @@ class DistantCameraCache:
         self._trajectories.move_to_end(key)
         while len(self._trajectories) > self.capacity:
             self._trajectories.popitem(last=False)
-        return DistantCameras(cached.poses[distant], cached.gains(step, distant, self.store.settings.frames_per_step,
-                                                                  self.epsilon))
+        return DistantCameras(cached.poses[distant], cached.gains(step, distant, self.epsilon))
 
     def with_distant_cameras(self, batch: Batch) -> Batch:
         """The coverage batch with ragged arrays distant_world_T_cam (D_i, 4, 4) and
@@ -196,7 +195,7 @@ class _TrajectoryGains:
             self._covers[step] = (voxel_keys(points, np.asarray(self.box[0], dtype=np.float64), epsilon), first)
         return self._covers[step]
 
-    def gains(self, step: int, distant: list[int], frames_per_step: int, epsilon: float) -> np.ndarray:
+    def gains(self, step: int, distant: list[int], epsilon: float) -> np.ndarray:
         """(len(distant),) float32 gains of the distant steps' pose frames against S_step."""
         out = np.zeros(len(distant), dtype=np.float32)
         for number, d in enumerate(distant):
@@ -204,14 +203,3 @@ class _TrajectoryGains:
                 keys, first = self._first_cover(d, epsilon)
                 out[number] = np.unique(keys[first >= step]).size
         return out
-
-
-def item_distant_cameras(store, batch: Batch, i: int, steps: int, epsilon: float) -> DistantCameras:
-    """The distant cameras of item i of a coverage batch, read and counted afresh (no cache;
-    DistantCameraCache.item keeps what it counted)."""
-    return DistantCameraCache(store, steps, epsilon).item(batch.ids, i)
-
-
-def with_distant_cameras(store, batch: Batch, steps: int, epsilon: float) -> Batch:
-    """DistantCameraCache.with_distant_cameras with a cache of its own (one batch)."""
-    return DistantCameraCache(store, steps, epsilon).with_distant_cameras(batch)

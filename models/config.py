@@ -8,9 +8,7 @@ network is resolution-agnostic (the image comes from the ``camera:`` section).
 
 from __future__ import annotations
 
-import dataclasses
-
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields, is_dataclass
 from typing import Any, Mapping
 
 from macarons_config.errors import ConfigError
@@ -241,13 +239,13 @@ def config_defaults(config) -> dict:
     """The default value of every field of a (nested) config dataclass that has one, nested as
     dataclasses.asdict nests the config (models.weights_file.config_differences)."""
     out = {}
-    for field in dataclasses.fields(config):
+    for field in fields(config):
         value = getattr(config, field.name)
-        if dataclasses.is_dataclass(value):
+        if is_dataclass(value):
             out[field.name] = config_defaults(value)
-        elif field.default is not dataclasses.MISSING:
+        elif field.default is not MISSING:
             out[field.name] = field.default
-        elif field.default_factory is not dataclasses.MISSING:
+        elif field.default_factory is not MISSING:
             out[field.name] = field.default_factory()
     return out
 

@@ -79,13 +79,13 @@ def test_recounting_a_steps_own_frames_gives_the_explorers_targets(flown):
 
 
 def test_distant_cameras_are_the_pose_frames_with_brute_force_gains(flown):
-    from learner.distant_cameras import with_distant_cameras
+    from learner.distant_cameras import DistantCameraCache
 
     store, records, eps = flown["store"], flown["result"].records, flown["explorer"].epsilon
     n = flown["explorer"].frames_per_step
     box, rows = _slot_box(store), _rows(store, len(records) - 1)
     step = 2
-    batch = with_distant_cameras(store, _coverage_batch(store, step), steps=2, epsilon=eps)
+    batch = DistantCameraCache(store, steps=2, epsilon=eps).with_distant_cameras(_coverage_batch(store, step))
     poses = batch.ragged["distant_world_T_cam"].item(0)
     targets = batch.ragged["distant_target"].item(0)
     distant = [0, 1, 3, 4]
@@ -102,15 +102,15 @@ def test_distant_cameras_are_the_pose_frames_with_brute_force_gains(flown):
 def test_a_reused_slot_gives_no_distant_camera(flown):
     from dataclasses import replace
 
-    from learner.distant_cameras import item_distant_cameras
+    from learner.distant_cameras import DistantCameraCache
 
     store = flown["store"]
     batch = _coverage_batch(store, 2)
     stale = replace(batch.ids, generation=batch.ids.generation + 1)
     from memory_store.batch import Batch
-    found = item_distant_cameras(store, Batch(batch.kind, batch.arrays, batch.ragged, stale), 0, 2, 0.02)
+    found = DistantCameraCache(store, 2, 0.02).item(Batch(batch.kind, batch.arrays, batch.ragged, stale).ids, 0)
     assert found.target.shape == (0,) and found.world_T_cam.shape == (0, 4, 4)
-    assert len(item_distant_cameras(store, batch, 0, 2, 0.02).target) == 4
+    assert len(DistantCameraCache(store, 2, 0.02).item(batch.ids, 0).target) == 4
 
 
 def test_the_last_step_has_only_earlier_distant_cameras(flown):
@@ -136,7 +136,7 @@ def test_coverage_proxies_all_stores_every_proxy_above_the_threshold(flown):
 def test_the_coverage_loss_sees_the_distant_cameras(flown):
     import torch
 
-    from learner.distant_cameras import with_distant_cameras
+    from learner.distant_cameras import DistantCameraCache
     from learner.replay import coverage_item_gains, coverage_targets, replay_settings
     from models.networks import Networks
     from scenes.config import CameraConfig
@@ -146,7 +146,7 @@ def test_the_coverage_loss_sees_the_distant_cameras(flown):
     store, models = flown["store"], flown["models"]
     camera = CameraConfig.from_dict(tiny_config()["camera"])
     settings = replay_settings(flown["explorer"], models, camera, None, distant_steps=2)
-    batch = with_distant_cameras(store, _coverage_batch(store, 2), 2, settings.epsilon)
+    batch = DistantCameraCache(store, 2, settings.epsilon).with_distant_cameras(_coverage_batch(store, 2))
     generator = torch.Generator().manual_seed(0)
     gains = coverage_item_gains(Networks.fresh(models, 0).coverage, batch, 0, settings, generator)
     assert gains.shape == (flown["explorer"].frames_per_step + 1 + 4,)
@@ -188,7 +188,7 @@ def test_the_cache_counts_every_step_as_the_uncached_count_does(flown):
 
 
 def test_the_cache_reads_again_steps_committed_after_it_read(flown):
-    from learner.distant_cameras import DistantCameraCache, _TrajectoryGains, with_distant_cameras
+    from learner.distant_cameras import DistantCameraCache, _TrajectoryGains
 
     store, eps = flown["store"], flown["explorer"].epsilon
     cache = DistantCameraCache(store, steps=2, epsilon=eps)
@@ -197,7 +197,7 @@ def test_the_cache_reads_again_steps_committed_after_it_read(flown):
     cache._trajectories[key] = _TrajectoryGains.read(store, *key, through=2)
     found = cache.item(_ids(store, 2), 0)
     assert cache._trajectories[key].through == len(flown["result"].records) - 1
-    fresh = with_distant_cameras(store, _coverage_batch(store, 2), steps=2, epsilon=eps)
+    fresh = DistantCameraCache(store, steps=2, epsilon=eps).with_distant_cameras(_coverage_batch(store, 2))
     np.testing.assert_array_equal(found.target, fresh.ragged["distant_target"].item(0))
     np.testing.assert_array_equal(found.world_T_cam, fresh.ragged["distant_world_T_cam"].item(0))
     assert len(found.target) == 4
