@@ -18,6 +18,12 @@ target frame t with the loss's sources t-2, t-1 (the network's) and t+1:
   the warped and the unwarped error, as Monodepth2's auto-masking weighs it).
 Pixels: those the renderer hits within the sensor range.
 
+With --bins, the same maps pooled over all pixels and split by true depth (normalised by the
+box diagonal): each bin's share of the pixels, its abs rel per map, what it adds to the
+pixel-pooled mean, and the share of its pixels whose true point lands in none of the loss's
+source images (the photometric error there does not depend on the depth, so no map the loss
+chooses is constrained).
+
     python benchmarks/depth_objective_bound.py --weights weights/macarons-cpu.pt --scenes monuments
 """
 
@@ -45,8 +51,13 @@ def _relative(depth, truth, valid):
     return float(rel.mean()), float(rel.median()), float((ratio < 1.25).float().mean())
 
 
+BIN_EDGES = (0.0, 0.05, 0.1, 0.2, 0.4, 10.0)
+BIN_MAPS = ("optimum", "optimum_5x5", "sweep_5x5", "network")
+
+
 def frame_measures(net, rgb, poses, depth, t, K, planes, sensor_range, m) -> dict | None:
     from models.depth_loss import photometric_error, reprojection_errors
+    from models.geometry import warp_grid
 
     valid = (depth[t] > 0) & (depth[t] <= sensor_range)
     if valid.sum() < 50:
@@ -65,10 +76,14 @@ def frame_measures(net, rgb, poses, depth, t, K, planes, sensor_range, m) -> dic
     errors = torch.stack([error(d) for d in candidates])                     # (P + 1, H, W)
     smooth = F.avg_pool2d(errors[:, None], 5, stride=1, padding=2, count_include_pad=False)[:, 0]
     planes_only = len(planes)
-    out = {"optimum": _relative(candidates.gather(0, errors.argmin(0)[None])[0], truth, valid),
-           "optimum_5x5": _relative(candidates.gather(0, smooth.argmin(0)[None])[0], truth, valid),
-           "sweep": _relative(candidates.gather(0, errors[:planes_only].argmin(0)[None])[0], truth, valid),
-           "sweep_5x5": _relative(candidates.gather(0, smooth[:planes_only].argmin(0)[None])[0], truth, valid)}
+    maps = {"optimum": candidates.gather(0, errors.argmin(0)[None])[0],
+            "optimum_5x5": candidates.gather(0, smooth.argmin(0)[None])[0],
+            "sweep": candidates.gather(0, errors[:planes_only].argmin(0)[None])[0],
+            "sweep_5x5": candidates.gather(0, smooth[:planes_only].argmin(0)[None])[0]}
+    out = {key: _relative(value, truth, valid) for key, value in maps.items()}
+    count = loss_sources.shape[1]
+    _, lands = warp_grid(truth[None].expand(count, -1, -1), target_pose.expand(count, -1, -1), loss_poses[0],
+                         K[None].expand(count, -1, -1))
     if net is not None:
         with torch.no_grad():
             predicted = net(target, torch.stack([rgb[i] for i in previous])[None], target_pose,
@@ -81,6 +96,9 @@ def frame_measures(net, rgb, poses, depth, t, K, planes, sensor_range, m) -> dic
                    wrong_share=float(wrong.sum() / valid.sum()),
                    loss_truth=float(torch.minimum(e_truth, unwarped)[valid].mean()),
                    loss_network=float(torch.minimum(e_net, unwarped)[valid].mean()))
+        maps["network"] = predicted
+    out["pixels"] = {"truth": truth[valid].numpy(), "unseen": (~lands.any(0))[valid].numpy(),
+                     **{key: maps[key][valid].numpy() for key in BIN_MAPS if key in maps}}
     return out
 
 
@@ -94,6 +112,7 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=4, help="every k-th target frame")
     parser.add_argument("--planes", type=int, default=64)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--bins", action="store_true", help="the per-true-depth breakdown")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     from bench_depth_signal import windows
@@ -125,8 +144,31 @@ def main() -> None:
     print("\n| measure (mean over frames; abs rel mean / median / delta1) | value |\n| --- | --- |")
     for key, value in _summary(everything).items():
         print(f"| {key} | {value} |")
+    if args.bins:
+        print_bins(everything)
     print(f"({len(everything)} frames, {time.perf_counter() - began:.0f} s)")
     print("command: python " + " ".join(shlex.quote(a) for a in [str(Path(sys.argv[0]))] + sys.argv[1:]))
+
+
+def print_bins(rows: list[dict]) -> None:
+    """The pixel-pooled breakdown by true depth (--bins)."""
+    pooled = {key: np.concatenate([r["pixels"][key] for r in rows]) for key in rows[0]["pixels"]}
+    truth = pooled["truth"]
+    names = [key for key in BIN_MAPS if key in pooled]
+    relative = {key: np.abs(pooled[key] - truth) / truth for key in names}
+    print("\n| true depth | share of pixels | true point in no source | "
+          + " | ".join(f"{key}: abs rel (adds to the mean)" for key in names) + " |")
+    print("| --- | --- | --- | " + " | ".join("---" for _ in names) + " |")
+    for low, high in zip(BIN_EDGES[:-1], BIN_EDGES[1:]):
+        inside = (truth >= low) & (truth < high)
+        if not inside.any():
+            continue
+        cells = [f"{relative[key][inside].mean():.3f} ({relative[key][inside].sum() / len(truth):.3f})"
+                 for key in names]
+        print(f"| [{low}, {high}) | {inside.mean():.3f} | {pooled['unseen'][inside].mean():.3f} | "
+              + " | ".join(cells) + " |")
+    cells = [f"{relative[key].mean():.3f}" for key in names]
+    print(f"| all (pixel-pooled) | 1 | {pooled['unseen'].mean():.3f} | " + " | ".join(cells) + " |")
 
 
 def _summary(rows: list[dict]) -> dict:
