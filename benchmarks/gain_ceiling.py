@@ -60,43 +60,26 @@ def candidate_pseudo_gain(reconstruction, frame, fraction: float | None) -> int:
     """The pseudo-GT gain of `frame` (the renderer's depth) against the reconstruction's S_t,
     as perceive() counts it for a captured frame; fraction None: the explorer's point fraction.
     The reconstruction is left as it was (a generator of its own draws the pixels)."""
-    from models.depth_points import edge_filter_mask, sample_surface_points
-    from workers.depth_source import GroundTruthDepth, rgb_tensor
+    from workers.depth_source import GroundTruthDepth
     from workers.reconstruction import normalised_pose
 
     world_T_cam = normalised_pose(frame.world_T_cam, reconstruction.scale)
     depth = GroundTruthDepth().depth(frame, world_T_cam, [], reconstruction.K, reconstruction.scale)
-    usable = np.where(depth < reconstruction.config.sensor_range, depth, 0.0).astype(np.float32)
-    depth_t = torch.from_numpy(usable)
-    mask = edge_filter_mask(depth_t[None], rgb_tensor(frame.rgb)[None])[0]
-    generator = torch.Generator().manual_seed(0)
-    points = sample_surface_points(depth_t, torch.from_numpy(world_T_cam.astype(np.float32)),
-                                   reconstruction.K_torch, mask,
-                                   reconstruction.config.point_fraction if fraction is None else fraction,
-                                   generator).numpy()
+    _, points = reconstruction.surface_points(frame, world_T_cam, depth,
+                                              reconstruction.config.point_fraction if fraction is None else fraction,
+                                              torch.Generator().manual_seed(0))
     return reconstruction.surface.coverage_gain(points)
 
 
-@torch.no_grad()
 def redrawn_gains(reconstruction, decision, draws: int, seed: int) -> list[np.ndarray]:
     """`draws` independent single-draw gain vectors of a Decision's candidates, as
     Reconstruction.gains computes them, with a generator of their own (the trajectory's draws
     are left as they were)."""
-    from models.candidate_gains import candidate_gains
-    from models.view_inputs import view_inputs
-    from scenes.camera import invert_rigid
-
     view = np.asarray(decision.view_world_T_cam, dtype=np.float64)
     occupancy, features = reconstruction.occupancy(view)
-    cam_T_world = invert_rigid(view)
-    view_T_candidates = torch.from_numpy((cam_T_world @ np.asarray(decision.candidate_world_T_cam))
-                                         .astype(np.float32))
-    query = view_inputs(cam_T_world, reconstruction.proxies.points_torch).query
     generator = torch.Generator().manual_seed(seed)
-    return [candidate_gains(reconstruction.networks.coverage, query, occupancy, features, view_T_candidates,
-                            reconstruction.K_torch, reconstruction.height, reconstruction.width, generator,
-                            max_depth=reconstruction.config.sensor_range).gains.numpy().astype(np.float64)
-            for _ in range(draws)]
+    return [reconstruction.drawn_gains(view, np.asarray(decision.candidate_world_T_cam), occupancy, features,
+                                       generator) for _ in range(draws)]
 
 
 def main() -> None:

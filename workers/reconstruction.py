@@ -140,14 +140,8 @@ class Reconstruction:
         gain = 0
         usable = None
         if depth is not None:
-            limit = min(self.config.sensor_range, self.depth_source.far_limit)
-            usable = np.where(depth < limit, depth, 0.0).astype(np.float32)
-            depth_t = torch.from_numpy(usable).to(self.device)
-            rgb = rgb_tensor(frame.rgb).to(self.device)
-            mask = edge_filter_mask(depth_t[None], rgb[None])[0]
-            points = sample_surface_points(depth_t, torch.from_numpy(world_T_cam.astype(np.float32)).to(self.device),
-                                           self.K_torch, mask, self.config.point_fraction,
-                                           self.generator).cpu().numpy()
+            usable, points = self.surface_points(frame, world_T_cam, depth, self.config.point_fraction,
+                                                 self.generator)
             gain = self.surface.coverage_gain(points)
         if keep_as_source:
             self.sources.append((rgb_tensor(frame.rgb).to(self.device), world_T_cam))
@@ -155,6 +149,20 @@ class Reconstruction:
                               points=points, gain=gain)
         self._perceived_since_decision.append(perceived)
         return perceived
+
+    def surface_points(self, frame: Frame, world_T_cam: np.ndarray, depth: np.ndarray, fraction: float,
+                       generator: torch.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """(usable depth (H, W) float32: 0 at or beyond the sensor range and the depth source's
+        far limit, back-projected points (M, 3) float32): `fraction` of the edge-filtered pixels
+        of a frame's normalised depth, drawn with `generator`. Reads no state it changes."""
+        limit = min(self.config.sensor_range, self.depth_source.far_limit)
+        usable = np.where(depth < limit, depth, 0.0).astype(np.float32)
+        depth_t = torch.from_numpy(usable).to(self.device)
+        rgb = rgb_tensor(frame.rgb).to(self.device)
+        mask = edge_filter_mask(depth_t[None], rgb[None])[0]
+        points = sample_surface_points(depth_t, torch.from_numpy(world_T_cam.astype(np.float32)).to(self.device),
+                                       self.K_torch, mask, fraction, generator).cpu().numpy()
+        return usable, points
 
     def integrate(self, perceived: list[Perceived]) -> tuple[int, int]:
         """Add the frames' points to S_t, carve the proxies and update their histories
@@ -191,17 +199,24 @@ class Reconstruction:
         return occupancy, inputs.features
 
     @torch.no_grad()
-    def gains(self, world_T_cam: np.ndarray, candidate_world_T_cam: np.ndarray,
-              occupancy: torch.Tensor, features: torch.Tensor) -> np.ndarray:
-        """(C,) predicted coverage gains of candidate cameras (C, 4, 4) (normalised),
-        all in one batched call, in the view space of world_T_cam."""
+    def drawn_gains(self, world_T_cam: np.ndarray, candidate_world_T_cam: np.ndarray, occupancy: torch.Tensor,
+                    features: torch.Tensor, generator: torch.Generator) -> np.ndarray:
+        """(C,) float64 gains of gains(), with the frustum draws taken from `generator`; records
+        nothing."""
         cam_T_world = invert_rigid(world_T_cam)
         view_T_candidates = torch.from_numpy((cam_T_world @ candidate_world_T_cam).astype(np.float32)).to(self.device)
         query = view_inputs(cam_T_world, self.proxies.points_torch, device=self.device).query
         result = candidate_gains(self.networks.coverage, query, occupancy, features, view_T_candidates,
-                                 self.K_torch, self.height, self.width, self.generator,
+                                 self.K_torch, self.height, self.width, generator,
                                  max_depth=self.config.sensor_range)
-        gains = result.gains.cpu().numpy().astype(np.float64)
+        return result.gains.cpu().numpy().astype(np.float64)
+
+    @torch.no_grad()
+    def gains(self, world_T_cam: np.ndarray, candidate_world_T_cam: np.ndarray,
+              occupancy: torch.Tensor, features: torch.Tensor) -> np.ndarray:
+        """(C,) predicted coverage gains of candidate cameras (C, 4, 4) (normalised),
+        all in one batched call, in the view space of world_T_cam; kept as last_decision."""
+        gains = self.drawn_gains(world_T_cam, candidate_world_T_cam, occupancy, features, self.generator)
         self.last_decision = Decision(
             perceived=tuple(self._perceived_since_decision), view_world_T_cam=_frozen(world_T_cam),
             candidate_world_T_cam=_frozen(candidate_world_T_cam), gains=_frozen(gains),
