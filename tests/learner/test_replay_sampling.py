@@ -14,7 +14,7 @@ import memory_store.sampler as sampler_module
 from macarons_config.errors import ConfigError
 from learner.config import LearnerConfig
 from learner.learner import Learner
-from learner.replay import LOSSES, replay_settings, sampling_kinds
+from learner.replay import LOSSES, coverage_targets, replay_settings, sampling_kinds
 from memory_store import MemorySampler, MemoryStore, SamplingKind
 from memory_store.batch import item_count, item_index
 from memory_store.config import MemoryConfig
@@ -189,17 +189,35 @@ def test_each_update_trains_on_the_newest_of_both_explorers_plus_batch_uniform_d
 
 @pytest.mark.parametrize("name", ["occupancy", "coverage"])
 def test_a_batch_loss_is_the_mean_of_its_items_losses(flown, name):
-    """Larger batches: each item's ragged rows (S'_t, coverage rows) are its own."""
+    """Larger batches: each item's ragged rows (S'_t, coverage rows) are its own, and the batch
+    loss is the mean over the items that have one. Which items teach nothing (coverage targets
+    all zero, no occupancy query) depends on the exact flight, which floating point and library
+    versions move: the test draws batches until one holds at least two items with a loss and
+    checks that exactly the items without one have nothing to teach."""
     learner, settings = _learner(flown)
     sampler = learner.sampler
-    batch = sampler.sample(name, 4)
     net = getattr(learner.networks, name)
+    for _ in range(20):
+        batch = sampler.sample(name, 4)
+        generator = torch.Generator().manual_seed(0)        # consumed item after item in both
+        alone = [LOSSES[name](net, sampler.read(name, *_key(batch, i, name)), settings, generator)
+                 for i in range(batch.size)]
+        if sum(a is not None for a in alone) >= 2:
+            break
+    assert batch.size == 6 and sum(a is not None for a in alone) >= 2
+    for i, a in enumerate(alone):
+        assert (a is None) == (not _teaches(batch, i, name)), i
     together = LOSSES[name](net, batch, settings, torch.Generator().manual_seed(0))
-    generator = torch.Generator().manual_seed(0)        # consumed item after item in both
-    alone = [LOSSES[name](net, sampler.read(name, *_key(batch, i, name)), settings, generator)
-             for i in range(batch.size)]
-    assert batch.size == 6 and all(a is not None for a in alone)
-    torch.testing.assert_close(together, torch.stack(alone).mean(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(together, torch.stack([a for a in alone if a is not None]).mean(),
+                               rtol=1e-5, atol=1e-6)
+
+
+def _teaches(batch, i, name) -> bool:
+    """Whether item i has a loss, read from its arrays alone (not through the loss)."""
+    if name == "coverage":
+        return bool(np.any(coverage_targets(batch, i) > 0))
+    filtered = batch.ragged["filtered_row"].item(i)[:int(batch.arrays["inputs_filtered_rows"][i][0])]
+    return int(batch.arrays["query_count"][i][0]) > 0 and len(filtered) > 0
 
 
 def test_three_occupancy_updates_per_insert_draw_three_different_batches(flown):
