@@ -59,34 +59,60 @@ class Stage:
 
 
 SHIPPED_SEED = 1
+# The protocols a recipe can follow (docs/weights.md, "Seen and unseen"):
+#   seen-rgb: the paper's. Every stage on the RGB track (no renderer depth, mask or inside test
+#       reaches a loss, a target or a network input): depth flights on the six seen monuments, depth
+#       training on them, then all three networks together on the procedural scenes and the six
+#       seen monuments (the macarons policy's file).
+#   seen-perfect-depth: the same scenes and stages, occupancy and coverage on the perfect-depth
+#       track (the paper's MACARONS-NBV ablation: the macarons_perfect_depth policy's file).
+#   procedural-perfect-depth: the file shipped before the protocol (weights/
+#       macarons-cpu-procedural-perfect-depth.pt): procedural scenes only, occupancy and coverage on
+#       the perfect-depth track; kept so that the tables made with it stay reproducible.
+PROTOCOLS = ("seen-rgb", "seen-perfect-depth", "procedural-perfect-depth")
 
 
 def recipe_stages(runs: Path, out: Path, seed: int | None = SHIPPED_SEED,
-                  depth_seed: int | None = None) -> list[Stage]:
+                  depth_seed: int | None = None, protocol: str = "procedural-perfect-depth") -> list[Stage]:
     """The recipe's stages, in order, with run folders under `runs` and the weights file `out`;
     seed / depth_seed: `seed=N` of the occupancy-and-coverage stage / of the depth stage's two
-    launches (None: the config's)."""
-    flights, depth, depth_file, perfect = (runs / "depth-flights", runs / "depth-train", runs / "depth-only.pt",
-                                           runs / "pd-distant")
+    launches (None: the config's); protocol: one of PROTOCOLS."""
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"protocol {protocol!r}: one of {', '.join(PROTOCOLS)}")
+    flights, depth, depth_file, joint = (runs / "depth-flights", runs / "depth-train", runs / "depth-only.pt",
+                                         runs / ("joint" if protocol == "seen-rgb" else "pd-distant"))
     depth_seeded = () if depth_seed is None else (f"seed={depth_seed}",)
     seeded = () if seed is None else (f"seed={seed}",)
+    seen = protocol != "procedural-perfect-depth"
+    flight_scenes = ("scene=monuments_seen",) if seen else ()
+    depth_minutes = "budget.minutes=52" if seen else "budget.minutes=68"
+    if protocol == "seen-rgb":
+        # All three networks on the RGB track; depth goes on learning from the new flights.
+        joint_track = ("track=rgb", "scene=procedural_and_monuments_seen", "replay.depth=1",
+                       "budget.trajectories=17", "budget.minutes=40")
+    elif protocol == "seen-perfect-depth":
+        joint_track = ("track=perfect_depth", "scene=procedural_and_monuments_seen",
+                       "budget.trajectories=17", "budget.minutes=null")
+    else:
+        joint_track = ("track=perfect_depth", "scene=procedural_wide", "budget.trajectories=17",
+                       "budget.minutes=null")
     return [
-        Stage("depth flights", (LAUNCH, "workers=2", "replay=frozen", "budget.trajectories=3", *depth_seeded,
-                                f"run_dir={flights}"), flights / "summary.json", flights),
+        Stage("depth flights", (LAUNCH, "workers=2", "replay=frozen", "budget.trajectories=3", *flight_scenes,
+                                *depth_seeded, f"run_dir={flights}"), flights / "summary.json", flights),
         Stage("depth training", (LAUNCH, "task=replay", f"memory={flights / 'memory.zarr'}", "replay.depth=8",
                                  "replay.occupancy=0", "replay.coverage=0", "learner.batch.depth=4",
-                                 "learner.lr.depth=2e-4", "budget.minutes=68", *depth_seeded,
+                                 "learner.lr.depth=2e-4", depth_minutes, *depth_seeded,
                                  f"run_dir={depth}"),
               depth / "summary.json", depth),
         Stage("depth export", (*EXPORT.split(), str(depth / "checkpoints" / "latest.pt"), str(depth_file)),
               depth_file),
-        Stage("occupancy and coverage", (LAUNCH, "track=perfect_depth", "scene=procedural_wide", "workers=1",
-                                         f"learner.initial_weights={depth_file}", "replay.coverage=4",
-                                         "learner.batch.coverage=4", "learner.lr.coverage=3e-4",
-                                         "budget.trajectories=17", "budget.minutes=null",
+        Stage("occupancy and coverage", (LAUNCH, joint_track[0], joint_track[1], "workers=1",
+                                         f"learner.initial_weights={depth_file}", *joint_track[2:-2],
+                                         "replay.coverage=4", "learner.batch.coverage=4", "learner.lr.coverage=3e-4",
+                                         *joint_track[-2:],
                                          "explorer.coverage_proxies=all", "learner.coverage_distant_steps=3",
-                                         *seeded, f"run_dir={perfect}"), perfect / "summary.json", perfect),
-        Stage("weights export", (*EXPORT.split(), str(perfect / "checkpoints" / "latest.pt"), str(out)), out),
+                                         *seeded, f"run_dir={joint}"), joint / "summary.json", joint),
+        Stage("weights export", (*EXPORT.split(), str(joint / "checkpoints" / "latest.pt"), str(out)), out),
     ]
 
 
@@ -133,9 +159,11 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"seed=N of the occupancy-and-coverage stage (default {SHIPPED_SEED}, the shipped file's)")
     parser.add_argument("--depth-seed", type=int, default=None,
                         help="seed=N of the depth flights and training (default: the config's)")
+    parser.add_argument("--protocol", choices=PROTOCOLS, default="procedural-perfect-depth",
+                        help="which file's recipe (default: procedural-perfect-depth, the shipped file's)")
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     args = parser.parse_args(argv)
-    stages = recipe_stages(args.runs, args.out, args.seed, args.depth_seed)
+    stages = recipe_stages(args.runs, args.out, args.seed, args.depth_seed, args.protocol)
     if args.dry_run:
         for stage in stages:
             print(stage.command())

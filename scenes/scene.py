@@ -13,7 +13,7 @@ from scenes.pose_grid import PoseGrid, interpolate_poses
 from scenes.procedural import generate
 from scenes.raycast import SceneGeometry
 from scenes.render import Renderer, Shading
-from scenes.settings import build_pose_grid, camera_box, choose_start_poses, scene_box
+from scenes.settings import build_pose_grid, camera_box, choose_start_poses, scene_box, training_start_pose
 from scenes.types import Box, Frame
 
 CONVENTION = ("world_T_cam 4x4 maps camera to world coordinates; OpenCV camera axes "
@@ -78,10 +78,10 @@ class Scene:
         most asset files, use a back-face vote of eight rays (SceneGeometry.inside)."""
         return self.geometry.inside(points)
 
-    def start_poses_for(self, count: int, seed: int, min_fraction: float | None = None) -> np.ndarray:
-        """(count,) seeded start poses that see the scene, beyond the configured ones."""
-        fraction = self.config.start_min_fraction if min_fraction is None else min_fraction
-        return choose_start_poses(self.renderer, self.pose_grid, self.camera, count, fraction, seed, self.name)
+    def training_start(self, seed: int) -> int:
+        """The start pose of a training trajectory seeded by `seed`: drawn among the valid poses
+        with a valid neighbour, never one of the evaluation's start poses (self.start_poses)."""
+        return training_start_pose(self.pose_grid, self.start_poses, np.random.default_rng(seed))
 
     def description(self) -> dict:
         """JSON-ready settings of the scene (recorded in every output)."""

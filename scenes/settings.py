@@ -147,3 +147,19 @@ def choose_start_poses(renderer: Renderer, grid: PoseGrid, camera: CameraConfig,
                          f"see any geometry; need {count} start poses. Lower scene.settings.n_start_poses "
                          f"or check the camera box and clearance.")
     return np.array(chosen, dtype=np.int64)
+
+
+def training_start_pose(grid: PoseGrid, evaluation_starts: np.ndarray, rng: np.random.Generator) -> int:
+    """A training trajectory's start: a valid pose with a valid neighbour, drawn uniformly with
+    `rng`, that is none of the scene's evaluation start poses (all n_start_poses of them, so that
+    no evaluation, whatever its n_starts, judges a planner from a pose it trained from; the
+    paper's "different, random starting camera poses"). Raises ValueError when no such pose
+    exists."""
+    excluded = np.asarray(evaluation_starts, dtype=np.int64)
+    candidates = np.setdiff1d(np.flatnonzero(grid.valid), excluded)
+    # A seeded permutation visited in order: the first pose with a neighbour is a uniform draw
+    # among those that have one, without listing every pose's neighbours first.
+    for pose in rng.permutation(candidates):
+        if len(grid.neighbours(int(pose))):
+            return int(pose)
+    raise ValueError(f"no valid pose with a valid neighbour outside the {len(excluded)} evaluation start poses")

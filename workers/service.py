@@ -5,8 +5,9 @@ rate limiter. Plain Python: workers/actor.py makes it a Ray actor.
 Scenes are dealt round-robin (explorer i gets scenes i, i + W, i + 2W, ...; one of them when
 there are fewer scenes than explorers) and a new trajectory starts after `explorer.steps`
 steps, on the next scene of the share. Trajectory k of explorer i is seeded by
-(seed, i, k) and starts at start pose k // len(share) of its scene, so a restarted explorer
-goes on where the memory says it stopped.
+(seed, i, k) and starts at a pose drawn from that seed among the scene's valid poses, never one
+of the evaluation's start poses (Scene.training_start), so a restarted explorer goes on where
+the memory says it stopped, from the same start.
 """
 
 from __future__ import annotations
@@ -53,6 +54,17 @@ class ExplorerSpec:
 
 class StopRequested(Exception):
     """Raised from the step hook to end the current trajectory when the run stops."""
+
+
+def trajectory_seed(seed: int, explorer_id: int, number: int) -> int:
+    """The seed of trajectory `number` of explorer `explorer_id` in a run seeded by `seed`."""
+    return int(np.random.SeedSequence([seed, explorer_id, number]).generate_state(1)[0])
+
+
+def start_seed(trajectory_seed: int) -> int:
+    """The seed of a trajectory's start draw: its own stream, so the start is not correlated
+    with the flight's other draws."""
+    return int(np.random.SeedSequence([trajectory_seed, 1]).generate_state(1)[0])
 
 
 def scene_share(n_scenes: int, workers: int, explorer_id: int) -> list[int]:
@@ -167,8 +179,8 @@ class ExplorerService:
             number = self.writer.next_trajectory
             scene_index = self.share[number % len(self.share)]
             scene = self._scene(scene_index)
-            start = int(scene.start_poses[(number // len(self.share)) % len(scene.start_poses)])
-            seed = int(np.random.SeedSequence([self.spec.seed, self.explorer_id, number]).generate_state(1)[0])
+            seed = trajectory_seed(self.spec.seed, self.explorer_id, number)
+            start = scene.training_start(start_seed(seed))
             self.current = {"scene": scene.name, "trajectory": number, "step": 0}
             began, steps_before, wait_before = time.monotonic(), self.steps, self.wait_s
             cpu_before, thread_cpu_before, began_at = time.process_time(), time.thread_time(), time.time()
