@@ -77,8 +77,11 @@ def main() -> None:
     parser.add_argument("--weights", required=True,
                         help="a weights file, a learner checkpoint, or 'fresh' (untrained, seed 0)")
     parser.add_argument("--preset", default="cpu")
-    parser.add_argument("--scenes", default="monuments", choices=["monuments", "procedural", "files"])
+    groups = sorted(p.stem for p in (ROOT / "conf/scene").glob("*.yaml"))
+    parser.add_argument("--scenes", default="monuments", choices=groups, help="a scene group of conf/scene/")
     parser.add_argument("--files", nargs="*", default=[], help="mesh files for --scenes files")
+    parser.add_argument("--procedural", nargs="*", default=[], metavar="FAMILY:SEED",
+                        help="with --scenes procedural: these procedural scenes instead of the group's")
     parser.add_argument("--walks", type=int, default=2, help="walks per scene (from its start poses)")
     parser.add_argument("--moves", type=int, default=12, help="moves per walk")
     parser.add_argument("--seed", type=int, default=0)
@@ -99,6 +102,13 @@ def main() -> None:
         if not args.files:
             parser.error("--scenes files needs --files PATH ...")
         scene_section["files"] = list(args.files)
+    if args.procedural:
+        if args.scenes != "procedural":
+            parser.error("--procedural goes with --scenes procedural")
+        entries = [entry.partition(":") for entry in args.procedural]
+        if any(not seed.isdigit() for _, _, seed in entries):
+            parser.error("--procedural takes FAMILY:SEED entries, e.g. castle:11")
+        scene_section["procedural"] = [{"family": family, "seed": int(seed)} for family, _, seed in entries]
     models = ModelsConfig.from_dict(preset["models"])
     networks = (Networks.fresh(models, 0) if args.weights == "fresh"
                 else Networks.load(args.weights, models, preset.get("preset_name")))
