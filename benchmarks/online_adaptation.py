@@ -12,8 +12,8 @@ For each scene, one after the other:
 - then `python launch.py <the scene> track=rgb learner.initial_weights=<weights>
   budget.minutes=<minutes>`: the system keeps learning on that scene alone, self-supervised, from
   RGB only (all three networks on the RGB track, training starts drawn apart from the evaluation
-  starts: Scene.training_start), and the learner's checkpoint is copied every `--every` minutes (counted from the launch,
-  Ray's start included; the run checkpoints every 20 updates);
+  starts: Scene.training_start), and the learner's checkpoint is copied every `--every` minutes
+  (counted from the launch, Ray's start included; the run checkpoints every 20 updates);
 - each copy is scored as the frozen weights were.
 The online run never reads ground truth (the RGB track's guard, tests/workers/test_rgb_only_guard.py);
 only the scoring does. Writes <out>/online_adaptation.json (per scene curves, the mean curve, the

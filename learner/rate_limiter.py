@@ -34,9 +34,6 @@ class SamplesPerInsert:
         """Updates of `name` the learner owes for `inserts` steps having done `updates`."""
         return max(0, int(self.ratios[name]) * int(inserts) - int(updates))
 
-    def learner_may_update(self, name: str, updates: int, inserts: int) -> bool:
-        return self.owed(name, updates, inserts) > 0
-
     def next_network(self, updates: Mapping[str, int], inserts: int, exclude=()) -> str | None:
         """The network furthest behind its target (relative to its ratio), or None if none
         is owed an update (the learner waits for data). `exclude`: networks that cannot

@@ -94,8 +94,3 @@ def file_system(url: str):
         raise StoreAccessError(url, f"{scheme}:// needs {_PACKAGES.get(scheme, scheme)}: {err}") from err
     except ValueError as err:
         raise StoreAccessError(url, f"no file system serves {scheme}:// ({err})") from err
-
-
-def is_remote(url: str) -> bool:
-    """Whether a memory URL names an object store (not a local path, not file://)."""
-    return "://" in str(url) and protocol(str(url)) != "file"

@@ -287,10 +287,6 @@ class StoreSettings:
         # Round trip through JSON so that what is compared is what is stamped.
         object.__setattr__(self, "shaping", json.loads(json.dumps(dict(self.shaping), sort_keys=True)))
 
-    @property
-    def frames_per_slot(self) -> int:
-        return 1 + self.steps_per_trajectory * self.frames_per_step
-
     def to_json(self) -> dict:
         return {
             "slots_per_explorer": self.slots_per_explorer,

@@ -7,7 +7,7 @@ a fraction of the scene box, so no setting depends on a scene's units.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from macarons_config.errors import ConfigError
@@ -136,9 +136,6 @@ class SceneConfig:
             start_seed=integer(get("start_seed"), s("start_seed"), 0),
             ground_extent=number(get("ground_extent"), s("ground_extent"), 1.0, 100.0),
         )
-
-    def with_overrides(self, **changes) -> "SceneConfig":
-        return replace(self, **changes)
 
 
 def _source(d: dict, key: str, root: Path) -> tuple:

@@ -392,8 +392,3 @@ def _depth16(depth, height: int, width: int) -> np.ndarray:
     if depth is None:
         return np.zeros((height, width), dtype=np.float16)
     return np.asarray(depth, dtype=np.float16)
-
-
-def fresh_explorer(config: ExplorerConfig, models: ModelsConfig, seed: int = 0, **kwargs) -> Explorer:
-    """An explorer with freshly initialised (seeded) networks."""
-    return Explorer(config, models, Networks.fresh(models, seed), **kwargs)

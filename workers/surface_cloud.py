@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from models.surface_gain import in_box, new_surface, surface_gain
+from models.surface_gain import in_box, surface_gain
 
 
 def cell_grid_shape(extent: np.ndarray, cells: int) -> np.ndarray:
@@ -68,10 +68,6 @@ class SurfaceCloud:
         self._tree = None   # KD-tree of S_t, rebuilt after S_t grows
         self.rng = np.random.default_rng(seed)
 
-    @property
-    def n_cells(self) -> int:
-        return int(self.cell_counts.size)
-
     def in_box(self, points: np.ndarray) -> np.ndarray:
         return in_box(points, self.minimum, self.maximum)
 
@@ -81,10 +77,6 @@ class SurfaceCloud:
         if self._tree is None:
             self._tree = cKDTree(self.points[:self.count])
         return self._tree
-
-    def new_points(self, points: np.ndarray) -> np.ndarray:
-        """(M,) bool: in-box points (M, 3) farther than epsilon from every point of S_t."""
-        return new_surface(points, self._surface_tree(), self.minimum, self.maximum, self.epsilon)
 
     def coverage_gain(self, points: np.ndarray) -> int:
         """Pseudo-GT coverage gain of a frame whose back-projected points are (M, 3): its new
