@@ -53,7 +53,7 @@ def main(argv=None) -> None:
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--scenes", nargs="*", default=None, help="scene names to keep (default: all)")
     args = parser.parse_args(argv)
-    monuments = sorted((PROJECT_ROOT / ".." / "shared" / "scenes").resolve().glob("*.glb"))
+    monuments = sorted((PROJECT_ROOT / "assets" / "monuments").glob("*.glb"))
     section = {"files": [str(p) for p in monuments],
                "procedural": [{"family": f, "seed": 0} for f in ("castle", "temple", "village")]}
     configs = ScenesConfig.from_dict(section, {"height": 90, "width": 160}).scenes

@@ -1,7 +1,7 @@
 """Online learning on scenes the weights never saw: coverage AUC and depth against minutes.
 
     python benchmarks/online_adaptation.py --weights weights/macarons-cpu.pt \
-        --files ../shared/scenes/0ad_romans_triumphal_arch.glb ../shared/scenes/0ad_seleucids_wonder.glb \
+        --files assets/monuments/0ad_romans_triumphal_arch.glb assets/monuments/0ad_seleucids_wonder.glb \
         --procedural castle:11 temple:12 village:13 --minutes 30 --every 10 --starts 3 \
         --out runs/online-adaptation
 

@@ -1,15 +1,15 @@
-# The eight shared monuments (glTF, y-up, textured, multi-part). Paths relative to
+# The eight monuments (assets/monuments/, CC-BY-SA 3.0: its README) (glTF, y-up, textured, multi-part). Paths relative to
 # the project root (the folder holding conf/), not to the working directory.
 procedural: []
 files:
-  - ../shared/scenes/0ad_carthaginians_wonder.glb
-  - ../shared/scenes/0ad_iberians_wonder.glb
-  - ../shared/scenes/0ad_persians_palace.glb
-  - ../shared/scenes/0ad_romans_amphitheater_pompeii.glb
-  - ../shared/scenes/0ad_romans_fortress.glb
-  - ../shared/scenes/0ad_romans_temple_mars.glb
-  - ../shared/scenes/0ad_romans_triumphal_arch.glb
-  - ../shared/scenes/0ad_seleucids_wonder.glb
+  - assets/monuments/0ad_carthaginians_wonder.glb
+  - assets/monuments/0ad_iberians_wonder.glb
+  - assets/monuments/0ad_persians_palace.glb
+  - assets/monuments/0ad_romans_amphitheater_pompeii.glb
+  - assets/monuments/0ad_romans_fortress.glb
+  - assets/monuments/0ad_romans_temple_mars.glb
+  - assets/monuments/0ad_romans_triumphal_arch.glb
+  - assets/monuments/0ad_seleucids_wonder.glb
 up_axis: auto
 # Outdoor monuments stand on a textured ground plane (excluded from coverage points).
 ground: true

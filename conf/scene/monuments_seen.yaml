@@ -4,12 +4,12 @@
 # every evaluation start (Scene.training_start).
 procedural: []
 files:
-  - ../shared/scenes/0ad_carthaginians_wonder.glb
-  - ../shared/scenes/0ad_iberians_wonder.glb
-  - ../shared/scenes/0ad_persians_palace.glb
-  - ../shared/scenes/0ad_romans_amphitheater_pompeii.glb
-  - ../shared/scenes/0ad_romans_fortress.glb
-  - ../shared/scenes/0ad_romans_temple_mars.glb
+  - assets/monuments/0ad_carthaginians_wonder.glb
+  - assets/monuments/0ad_iberians_wonder.glb
+  - assets/monuments/0ad_persians_palace.glb
+  - assets/monuments/0ad_romans_amphitheater_pompeii.glb
+  - assets/monuments/0ad_romans_fortress.glb
+  - assets/monuments/0ad_romans_temple_mars.glb
 up_axis: auto
 # Outdoor monuments stand on a textured ground plane (excluded from coverage points).
 ground: true

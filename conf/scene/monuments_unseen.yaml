@@ -2,8 +2,8 @@
 # other six): the last two of monuments.yaml in its (alphabetical) order.
 procedural: []
 files:
-  - ../shared/scenes/0ad_romans_triumphal_arch.glb
-  - ../shared/scenes/0ad_seleucids_wonder.glb
+  - assets/monuments/0ad_romans_triumphal_arch.glb
+  - assets/monuments/0ad_seleucids_wonder.glb
 up_axis: auto
 # Outdoor monuments stand on a textured ground plane (excluded from coverage points).
 ground: true

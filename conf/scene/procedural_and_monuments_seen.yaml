@@ -9,12 +9,12 @@ procedural:
   - {family: temple, seed: 1}
   - {family: village, seed: 1}
 files:
-  - ../shared/scenes/0ad_carthaginians_wonder.glb
-  - ../shared/scenes/0ad_iberians_wonder.glb
-  - ../shared/scenes/0ad_persians_palace.glb
-  - ../shared/scenes/0ad_romans_amphitheater_pompeii.glb
-  - ../shared/scenes/0ad_romans_fortress.glb
-  - ../shared/scenes/0ad_romans_temple_mars.glb
+  - assets/monuments/0ad_carthaginians_wonder.glb
+  - assets/monuments/0ad_iberians_wonder.glb
+  - assets/monuments/0ad_persians_palace.glb
+  - assets/monuments/0ad_romans_amphitheater_pompeii.glb
+  - assets/monuments/0ad_romans_fortress.glb
+  - assets/monuments/0ad_romans_temple_mars.glb
 # For `files` entries only (procedural scenes are z-up): auto = y for glb/gltf/obj, z otherwise.
 up_axis: auto
 # Outdoor monuments stand on a textured ground plane (excluded from coverage points).

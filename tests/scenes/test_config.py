@@ -94,7 +94,7 @@ def test_hydra_scene_groups_compose_with_every_preset(preset, size, group, tmp_p
         assert {s.family for s in config.scenes} == {"castle", "temple", "village"}
     elif group == "monuments":
         assert len(config.scenes) == 8
-        assert all(s.path.startswith(str((PROJECT_ROOT / ".." / "shared" / "scenes").resolve())) for s in config.scenes)
+        assert all(s.path.startswith(str(PROJECT_ROOT / "assets" / "monuments")) for s in config.scenes)
         assert all(s.ground and s.up_axis == "auto" for s in config.scenes)
     else:
         assert [s.path for s in config.scenes] == [str(PROJECT_ROOT / "meshes" / "a.obj"), "/data/b.ply"]
