@@ -10,7 +10,7 @@ from PIL import Image
 from scenes.loading import load_mesh, mesh_from_trimesh
 from scenes.mesh import MeshError
 
-SHARED = Path(__file__).resolve().parents[3] / "shared" / "scenes"
+MONUMENTS = Path(__file__).resolve().parents[2] / "assets" / "monuments"
 
 
 def _textured_box(colour, offset, seed):
@@ -154,13 +154,12 @@ def test_nan_vertices_name_the_file(tmp_path):
         load_mesh(path)
 
 
-@pytest.mark.skipif(not (SHARED / "0ad_romans_triumphal_arch.glb").is_file(), reason="shared monuments absent")
 def test_shared_monument_keeps_its_textures_and_node_transform():
-    mesh = load_mesh(SHARED / "0ad_romans_triumphal_arch.glb")
+    mesh = load_mesh(MONUMENTS / "0ad_romans_triumphal_arch.glb")
     assert len(mesh.parts) == 2 and all(p.appearance == "texture" for p in mesh.parts)
     shapes = {p.texture.shape for p in mesh.parts}
     assert shapes == {(512, 512, 3), (1024, 512, 3)}
-    raw = trimesh.load(SHARED / "0ad_romans_triumphal_arch.glb", force="scene", process=False)
+    raw = trimesh.load(MONUMENTS / "0ad_romans_triumphal_arch.glb", force="scene", process=False)
     np.testing.assert_allclose(np.concatenate(mesh.bounds()), raw.bounds.reshape(-1), atol=1e-6)
 
 
