@@ -15,6 +15,7 @@ import hydra
 from omegaconf import DictConfig
 
 from macarons_launch.command_line import command_line_error, expand_aliases
+from macarons_launch.help import project_help
 from macarons_launch.tasks import EXIT_BAD_CONFIG, LAST_OBJECTIVE, dispatch
 
 
@@ -28,6 +29,8 @@ def main(cfg: DictConfig):
 
 
 if __name__ == "__main__":
+    if "--help" in sys.argv[1:] or "-h" in sys.argv[1:]:
+        print(project_help())                       # Hydra's config groups follow (conf/config.yaml)
     sys.argv[1:] = expand_aliases(sys.argv[1:])
     refused = command_line_error(sys.argv[1:])
     if refused:

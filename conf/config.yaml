@@ -51,3 +51,11 @@ ray:
 hydra:
   job:
     chdir: false
+  # After the project's own help (macarons_launch/help.py): the config groups, not the
+  # 200-line config dump (`python launch.py --cfg job` prints that).
+  help:
+    app_name: launch.py
+    template: |
+      config groups (group=option; Hydra):
+      $APP_CONFIG_GROUPS
+      Hydra's own flags: python launch.py --hydra-help

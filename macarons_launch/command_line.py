@@ -70,7 +70,48 @@ def command_line_error(argv: list[str]) -> str | None:
                               for i, options in enumerate(choices) for option in options[1:]]
         with initialize_config_dir(config_dir=str(CONF), version_base=None):
             for variant in variants:
-                compose("config", overrides=variant)
+                try:
+                    compose("config", overrides=variant)
+                except (HydraException, OmegaConfBaseException) as error:
+                    return _with_suggestion(str(error), variant, compose)
     except (HydraException, OmegaConfBaseException) as error:
         return str(error)
     return None
+
+
+def _with_suggestion(message: str, variant: list[str], compose) -> str:
+    """Hydra's refusal, in our words where it is a key typo: Hydra would advise `+key=...`, which
+    adds the typo to the config; we name the known keys beside it and the closest one."""
+    import difflib
+    import re
+
+    from omegaconf import OmegaConf
+
+    unknown_key = re.match(r"Could not override '([^']+)'", message)
+    if unknown_key:
+        key = unknown_key.group(1)
+        rest = [line for line in variant if line.split("=", 1)[0].lstrip("+~") != key]
+        try:
+            node = OmegaConf.to_container(compose("config", overrides=rest), resolve=False)
+        except Exception:                          # another override is wrong too: Hydra's words
+            return message
+        parts, walked = key.split("."), []
+        while parts and isinstance(node, dict) and parts[0] in node:
+            walked.append(parts.pop(0))
+            node = node[walked[-1]]
+        if not parts or not isinstance(node, dict):
+            return message
+        where = ".".join(walked)
+        known = sorted(str(k) for k in node)
+        close = difflib.get_close_matches(parts[0], known, n=1)
+        hint = f"; did you mean {'.'.join([*walked, close[0]])}?" if close else ""
+        return (f"config key {key!r}: unknown key {parts[0]!r} in {where or 'the config'} "
+                f"(known: {', '.join(known)}){hint}")
+    missing_option = re.search(r"Could not find '([^'/]+)/([^']+)'", message)
+    if missing_option:
+        group, option = missing_option.groups()
+        options = sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+        close = difflib.get_close_matches(option, options, n=1)
+        if close:
+            return f"{group}={option}: no such {group} (did you mean {group}={close[0]}?)\n{message}"
+    return message

@@ -1,4 +1,4 @@
-# The eight monuments (assets/monuments/, CC-BY-SA 3.0: its README) (glTF, y-up, textured, multi-part). Paths relative to
+# The eight monuments shipped in assets/monuments/ (CC-BY-SA 3.0: its README); glTF, y-up, textured, multi-part. Paths relative to
 # the project root (the folder holding conf/), not to the working directory.
 procedural: []
 files:

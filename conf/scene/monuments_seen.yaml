@@ -1,4 +1,4 @@
-# The six shared monuments the paper's protocol trains on (docs/weights.md, "Seen and unseen"):
+# The six monuments the paper's protocol trains on (docs/weights.md, "Seen and unseen"):
 # the first six of monuments.yaml in its (alphabetical) order; the last two
 # (monuments_unseen.yaml) are never trained on. Training flies them from starts drawn apart from
 # every evaluation start (Scene.training_start).

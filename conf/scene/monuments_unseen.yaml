@@ -1,4 +1,4 @@
-# The two shared monuments kept unseen by the paper's protocol (monuments_seen.yaml trains on the
+# The two monuments kept unseen by the paper's protocol (monuments_seen.yaml trains on the
 # other six): the last two of monuments.yaml in its (alphabetical) order.
 procedural: []
 files:
