@@ -13,7 +13,42 @@ import time
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
 
 # The live display's short names of the diagnostics.
-DIAGNOSTIC_COLUMNS = ("abs rel", "d<1.25", "occ AUROC", "occ acc", "gain rho")
+DIAGNOSTIC_COLUMNS = ("abs rel", "d<1.25", "occ AUROC", "occ acc", "gain rho", "map P", "map R", "map F", "chamfer")
+
+
+def clock_text(seconds: float | None) -> str:
+    """h:mm:ss or m:ss; '-' when unknown."""
+    if seconds is None:
+        return "-"
+    minutes, secs = divmod(int(round(max(seconds, 0.0))), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours:d}:{minutes:02d}:{secs:02d}" if hours else f"{minutes:d}:{secs:02d}"
+
+
+def explorer_eta_s(p: dict, remaining: int | None, steps_per_trajectory: int) -> float | None:
+    """Seconds until an explorer has flown its `remaining` trajectories (the one in flight
+    included) at its measured steps per second; None when unbounded or not measured yet."""
+    rate = p.get("steps_per_s") or 0.0
+    if remaining is None or rate <= 0:
+        return None
+    if remaining == 0:
+        return 0.0
+    in_flight = max(steps_per_trajectory - int(p.get("step") or 0), 0)
+    return ((remaining - 1) * steps_per_trajectory + in_flight) / rate
+
+
+def run_eta_s(progress: dict, remaining: dict | None, steps_per_trajectory: int, elapsed_s: float,
+              budget_minutes: float | None) -> float | None:
+    """Seconds until the run stops by itself: the last explorer's trajectory budget or the
+    minutes budget, whichever comes first; None when neither bounds it (or no rate yet)."""
+    etas = []
+    if remaining and progress:
+        per_explorer = [explorer_eta_s(progress[i], remaining.get(i), steps_per_trajectory) for i in progress]
+        if all(eta is not None for eta in per_explorer):
+            etas.append(max(per_explorer))
+    if budget_minutes is not None:
+        etas.append(max(60.0 * budget_minutes - elapsed_s, 0.0))
+    return min(etas) if etas else None
 
 
 class MemorySize:
@@ -80,41 +115,63 @@ class Display:
         if self.live is not None:
             self.live.__exit__(*exc)
 
-    def update(self, progress: dict, status: dict, memory: dict | None = None) -> None:
+    def update(self, progress: dict, status: dict, memory: dict | None = None, pace: "Pace | None" = None) -> None:
         if self.live is None:
             return
-        table = explorer_table(progress)
-        table.caption = learner_caption(status, memory)
+        table = explorer_table(progress, pace)
+        caption = learner_caption(status, memory)
+        if pace is not None:
+            caption = f"elapsed {clock_text(pace.elapsed_s)}, ETA {clock_text(pace.eta_s)}\n{caption}"
+        table.caption = caption
         self.live.update(table)
 
 
-def explorer_table(progress: dict):
-    """The display's rich Table: a row per explorer (explorer -> its progress() dict), with the
-    learning diagnostics of its trajectory in flight so far (ground truth, never trained on)."""
+class Pace:
+    """Where a run stands against its budget, for the display: steps per trajectory,
+    trajectories still owed per explorer (None: unbounded), elapsed seconds and the run's ETA."""
+
+    def __init__(self, progress: dict, steps_per_trajectory: int, remaining: dict | None, elapsed_s: float,
+                 budget_minutes: float | None):
+        self.steps_per_trajectory, self.remaining, self.elapsed_s = steps_per_trajectory, remaining, elapsed_s
+        self.eta_s = run_eta_s(progress, remaining, steps_per_trajectory, elapsed_s, budget_minutes)
+
+    def explorer_eta_s(self, explorer: int, p: dict) -> float | None:
+        owed = None if self.remaining is None else self.remaining.get(explorer)
+        return explorer_eta_s(p, owed, self.steps_per_trajectory)
+
+
+def explorer_table(progress: dict, pace: Pace | None = None):
+    """The display's rich Table: a row per explorer (explorer -> its progress() dict), with its
+    step of the trajectory's steps and its ETA when the pace is known, and the learning
+    diagnostics of its trajectory in flight so far (ground truth, never trained on)."""
     from rich.table import Table
 
     table = Table(title="MACARONS training")
-    for column in ("explorer", "scene", "trajectory", "step", "steps/s", "weights", "waited s", "done",
+    for column in ("explorer", "scene", "trajectory", "step", "steps/s", "ETA", "weights", "waited s", "done",
                    *DIAGNOSTIC_COLUMNS):
         table.add_column(column)
     for i in sorted(progress):
         p = progress[i]
         diagnostics = p.get("diagnostics") or {}
-        table.add_row(str(i), str(p.get("scene")), str(p.get("trajectory")), str(p.get("step")),
-                      f"{p.get('steps_per_s', 0):.2f}", str(p.get("version")), f"{p.get('wait_s', 0):.0f}",
+        step = str(p.get("step")) if pace is None else f"{p.get('step')}/{pace.steps_per_trajectory}"
+        eta = "-" if pace is None else clock_text(pace.explorer_eta_s(i, p))
+        table.add_row(str(i), str(p.get("scene")), str(p.get("trajectory")), step,
+                      f"{p.get('steps_per_s', 0):.2f}", eta, str(p.get("version")), f"{p.get('wait_s', 0):.0f}",
                       str(p.get("finished")),
                       *("-" if diagnostics.get(key) is None else f"{diagnostics[key]:.3f}" for key in DIAGNOSTIC_KEYS))
     return table
 
 
-def heartbeat_line(progress: dict, status: dict, memory: dict | None, elapsed_s: float) -> str:
-    """One plain line: elapsed time, each explorer's scene, trajectory and step, the learner's
-    updates and weights version, what the memory holds."""
-    minutes, seconds = divmod(int(elapsed_s), 60)
-    explorers = "; ".join(f"{i}: {p.get('scene')} trajectory {p.get('trajectory')} step {p.get('step')}"
+def heartbeat_line(progress: dict, status: dict, memory: dict | None, elapsed_s: float,
+                   steps_per_trajectory: int | None = None, eta_s: float | None = None) -> str:
+    """One plain line: elapsed time and the run's ETA, each explorer's scene, trajectory and
+    step (of steps_per_trajectory), the learner's updates and weights version, what the memory
+    holds."""
+    of = f"/{steps_per_trajectory}" if steps_per_trajectory else ""
+    explorers = "; ".join(f"{i}: {p.get('scene')} trajectory {p.get('trajectory')} step {p.get('step')}{of}"
                           for i, p in sorted(progress.items())) or "starting"
     updates = status.get("updates") or {}
-    line = (f"[{minutes:d}:{seconds:02d}] explorers {explorers} | learner updates "
+    line = (f"[{clock_text(elapsed_s)} elapsed, ETA {clock_text(eta_s)}] explorers {explorers} | learner updates "
             f"{', '.join(f'{k} {v}' for k, v in updates.items()) or '-'}, weights version {status.get('version')}")
     if memory is not None:
         line += (f" | memory {memory['committed_steps']} steps in {memory['trajectories']} trajectories, "
@@ -136,12 +193,13 @@ class Heartbeat:
     def due(self) -> bool:
         return self.enabled and self.clock() - self.last >= self.every_s
 
-    def update(self, progress: dict, status: dict, memory: dict | None = None) -> None:
+    def update(self, progress: dict, status: dict, memory: dict | None = None, pace: Pace | None = None) -> None:
         if not self.due():
             return
         now = self.clock()
         self.last = now
-        print(heartbeat_line(progress, status, memory, now - self.began), file=self.stream, flush=True)
+        steps, eta = (None, None) if pace is None else (pace.steps_per_trajectory, pace.eta_s)
+        print(heartbeat_line(progress, status, memory, now - self.began, steps, eta), file=self.stream, flush=True)
 
 
 class RunConsole:
@@ -150,13 +208,17 @@ class RunConsole:
     entering, so the heartbeat counts time from the watch's start); a line per finished
     trajectory; what the memory holds (MemorySize of the run's memory)."""
 
-    def __init__(self, progress: bool, memory_url: str):
+    def __init__(self, progress: bool, memory_url: str, steps_per_trajectory: int | None = None,
+                 budget_minutes: float | None = None, clock=time.monotonic):
         self.progress = progress
         self.memory_size = MemorySize(memory_url)
         self.display: Display | None = None
         self.heartbeat: Heartbeat | None = None
+        self.steps_per_trajectory, self.budget_minutes, self.clock = steps_per_trajectory, budget_minutes, clock
+        self.began = clock()
 
     def __enter__(self):
+        self.began = self.clock()
         self.display = Display(self.progress and sys.stdout.isatty())
         self.heartbeat = Heartbeat(not self.display.enabled)
         self.display.__enter__()
@@ -165,11 +227,16 @@ class RunConsole:
     def __exit__(self, *exc):
         self.display.__exit__(*exc)
 
-    def update(self, progress: dict, status: dict) -> None:
-        """The explorers' progress and the learner's status, as last polled."""
-        self.display.update(progress, status, self.memory_size.get() if self.display.enabled else None)
+    def update(self, progress: dict, status: dict, remaining: dict | None = None) -> None:
+        """The explorers' progress and the learner's status, as last polled; remaining: the
+        trajectories each explorer still owes (None: no trajectory budget)."""
+        pace = None
+        if self.steps_per_trajectory:
+            pace = Pace(progress, self.steps_per_trajectory, remaining, self.clock() - self.began,
+                        self.budget_minutes)
+        self.display.update(progress, status, self.memory_size.get() if self.display.enabled else None, pace)
         if self.heartbeat.due():
-            self.heartbeat.update(progress, status, self.memory_size.get())
+            self.heartbeat.update(progress, status, self.memory_size.get(), pace)
 
     def memory_now(self) -> dict:
         """What the memory holds, read now (not at the display's bounded rate)."""
@@ -197,16 +264,21 @@ def track_line(plan, plain: dict) -> str:
             f"and coverage learn from perfect depth")
 
 
+def _pairs(mapping: dict | None, between: str = " ", value=str) -> str:
+    """'a 1, b 2' of a mapping (None values as '-'), for the summary's lines."""
+    return ", ".join(f"{k}{between}{'-' if v is None else value(v)}" for k, v in (mapping or {}).items())
+
+
 def summary_lines(summary: dict, plan) -> str:
     """The console's account of a finished run (recorder.write_summary's summary)."""
     learner = summary.get("learner") or {}
-    lines = [f"run finished ({summary['reason']}) in {summary['seconds']:.0f} s, track {plan.track}",
+    lines = [f"run finished ({summary['reason']}) in {clock_text(summary['seconds'])}, track {plan.track}",
              f"  trajectories finished per explorer, all sessions of the run: "
-             f"{summary.get('finished_trajectories') or {}}",
+             f"{_pairs(summary.get('finished_trajectories'), ': ') or '-'}",
              f"  steps committed: {summary['inserted_steps']} (this run: "
              f"{summary['inserted_steps'] - summary['inserted_steps_before']})",
-             f"  updates: {learner.get('updates')}  weights version {learner.get('version')}",
-             f"  last losses: {learner.get('last_loss')}"]
+             f"  updates: {_pairs(learner.get('updates')) or '-'}; weights version {learner.get('version')}",
+             f"  last losses: {_pairs(learner.get('last_loss'), value=lambda v: f'{v:.4g}') or '-'}"]
     aucs = [t["auc"] for t in summary["trajectories"] if t.get("auc") is not None]
     if aucs:
         lines.append("  AUC of the last training trajectories (ground truth): "

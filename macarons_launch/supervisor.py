@@ -34,7 +34,7 @@ class Supervisor:
         self.restarts = {"learner": 0, "explorers": {}}
         self._pids: dict[int, set] = {}
         self._finished_seen: dict[int, tuple[int | None, int]] = {}     # explorer -> (pid, summaries read)
-        self.console = RunConsole(plan.progress, plan.memory_url)
+        self.console = RunConsole(plan.progress, plan.memory_url, plan.explorer.explorer.steps, plan.budget.minutes)
         self.recorder = Recorder(plan.run_dir)
 
     # ---- the loop ---------------------------------------------------------------------------
@@ -101,7 +101,9 @@ class Supervisor:
             while True:
                 self._watch_runs(explorers, runs, plan.budget.trajectories)
                 self._poll(learner, explorers)
-                self.console.update(self.progress, self.status)
+                self.console.update(self.progress, self.status,
+                                    remaining_trajectories(plan.budget.trajectories, plan.workers,
+                                                           self.recorder.finished))
                 if self.status.get("error"):
                     raise RuntimeError(f"the learner failed: {self.status['error']}")
                 if self.task == "train" and not runs:

@@ -24,7 +24,7 @@ MEMORY = {"committed_steps": 148, "trajectories": 4, "inserted_steps": 148, "byt
 
 def test_the_heartbeat_line_says_steps_updates_version_and_memory():
     line = heartbeat_line(PROGRESS, STATUS, MEMORY, 95.0)
-    assert line.startswith("[1:35] ")
+    assert line.startswith("[1:35 elapsed, ETA -] ")
     assert "0: castle_0 trajectory 2 step 41; 1: temple_1 trajectory 1 step 7" in line
     assert "depth 10, occupancy 4, coverage 16, weights version 3" in line
     assert "memory 148 steps in 4 trajectories, 3.0 MiB" in line
@@ -37,7 +37,7 @@ def test_a_heartbeat_at_most_every_30_seconds():
         clock.now += dt
         beat.update(PROGRESS, STATUS, MEMORY)
     lines = stream.getvalue().splitlines()
-    assert [line.split("]")[0] for line in lines] == ["[0:00", "[0:30", "[1:00"]
+    assert [line.split(" elapsed")[0] for line in lines] == ["[0:00", "[0:30", "[1:00"]
     silent = io.StringIO()
     Heartbeat(False, 30.0, silent, clock).update(PROGRESS, STATUS, MEMORY)
     assert silent.getvalue() == ""
@@ -60,3 +60,40 @@ def test_evaluation_prints_a_line_per_trajectory_and_heartbeats_when_not_a_termi
     assert lines[1] == ("[0:40] trajectory 3/40 fortress / volumetric / start 2: AUC 0.400, "
                         "final coverage 0.700, 12 s")
     assert len(lines) == 2
+
+
+def test_the_heartbeat_says_step_of_steps_elapsed_and_the_runs_eta():
+    from macarons_launch.display import Pace, run_eta_s
+
+    progress = {0: {"scene": "castle_0", "trajectory": 2, "step": 40, "steps_per_s": 0.5},
+                1: {"scene": "temple_1", "trajectory": 1, "step": 90, "steps_per_s": 2.0}}
+    # Explorer 0 owes 2 trajectories (60 steps of this one, then 100): 320 s; explorer 1 owes 1: 5 s.
+    assert run_eta_s(progress, {0: 2, 1: 1}, 100, 95.0, None) == 320.0
+    assert run_eta_s(progress, {0: 2, 1: 1}, 100, 95.0, 3.0) == 85.0          # the minutes budget first
+    assert run_eta_s(progress, {0: None, 1: None}, 100, 95.0, None) is None    # unbounded
+    assert run_eta_s({0: {**progress[0], "steps_per_s": 0}}, {0: 1}, 100, 5.0, None) is None   # no rate yet
+    pace = Pace(progress, 100, {0: 2, 1: 1}, 95.0, None)
+    line = heartbeat_line(progress, STATUS, MEMORY, 95.0, pace.steps_per_trajectory, pace.eta_s)
+    assert line.startswith("[1:35 elapsed, ETA 5:20] ")
+    assert "0: castle_0 trajectory 2 step 40/100; 1: temple_1 trajectory 1 step 90/100" in line
+    clock, stream = Clock(), io.StringIO()
+    Heartbeat(True, 30.0, stream, clock).update(progress, STATUS, MEMORY, pace)
+    assert stream.getvalue().startswith("[0:00 elapsed, ETA 5:20] ")
+
+
+def test_the_summary_is_plain_rounded_lines_not_python_dicts():
+    from types import SimpleNamespace
+
+    from macarons_launch.display import summary_lines
+
+    summary = {"reason": "budget", "seconds": 125.3, "finished_trajectories": {"0": 2, "1": 1}, "inserted_steps": 30,
+               "inserted_steps_before": 10, "trajectories": [],
+               "learner": {"updates": {"depth": 10, "occupancy": 4}, "version": 3,
+                           "last_loss": {"depth": 0.123456789, "occupancy": None}}}
+    text = summary_lines(summary, SimpleNamespace(track="rgb", workers=2, run_dir="/r", memory_url="/r/m"))
+    lines = text.splitlines()
+    assert lines[0] == "run finished (budget) in 2:05, track rgb"
+    assert lines[1].endswith("all sessions of the run: 0: 2, 1: 1")
+    assert "updates: depth 10, occupancy 4; weights version 3" in text
+    assert "last losses: depth 0.1235, occupancy -" in text
+    assert "{" not in text and "0.123456789" not in text

@@ -224,7 +224,7 @@ def test_a_two_job_sweep_runs_both(tmp_path):
     # Actor specs go by value: Ray has no reference argument to warn about (ray-project/ray#53727).
     assert "constructor arguments in the object store" not in run.stdout + run.stderr
     # stdout is not a terminal: the heartbeat says where the run is before any trajectory ends.
-    assert "[0:00] explorers " in run.stdout and "weights version" in run.stdout
+    assert "[0:00 elapsed, ETA " in run.stdout and "step 0/2" in run.stdout and "weights version" in run.stdout
     # Ray's own lines go to each job's logs/ray.log, not to the console.
     assert "Started a local Ray instance" not in run.stdout + run.stderr
     for job in (0, 1):

@@ -67,3 +67,17 @@ def test_the_display_shows_the_running_diagnostics_per_explorer():
     console.print(table)
     text = console.export_text()
     assert "0.457" in text and text.count("castle_0") == 1
+
+
+def test_the_display_shows_step_of_steps_and_each_explorers_eta():
+    from rich.console import Console
+
+    from macarons_launch.display import Pace
+
+    progress = {0: {"scene": "castle_0", "trajectory": 2, "step": 40, "steps_per_s": 0.5, "version": 3,
+                    "wait_s": 0, "finished": 2}}
+    table = explorer_table(progress, Pace(progress, 100, {0: 2}, 95.0, None))
+    console = Console(width=200, record=True)
+    console.print(table)
+    text = console.export_text()
+    assert "40/100" in text and "5:20" in text             # 160 steps at 0.5 steps/s
