@@ -7,6 +7,7 @@ RunConsole is what the supervisor calls."""
 
 from __future__ import annotations
 
+import shlex
 import sys
 import time
 
@@ -294,4 +295,6 @@ def summary_lines(summary: dict, plan) -> str:
                      f"{memory['bytes'] / 2**20:.1f} MiB")
     lines.append(f"  written to {plan.run_dir} (memory {plan.memory_url}, checkpoints/, metrics/, "
                  f"tensorboard/, summary.json)")
+    if summary["reason"] in ("interrupted", "terminated"):
+        lines.append(f"  continue it with: python launch.py resume={shlex.quote(str(plan.run_dir))}")
     return "\n".join(lines)

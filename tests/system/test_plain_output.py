@@ -97,3 +97,16 @@ def test_the_summary_is_plain_rounded_lines_not_python_dicts():
     assert "updates: depth 10, occupancy 4; weights version 3" in text
     assert "last losses: depth 0.1235, occupancy -" in text
     assert "{" not in text and "0.123456789" not in text
+
+
+def test_a_stopped_run_says_how_to_continue_it():
+    from types import SimpleNamespace
+
+    from macarons_launch.display import summary_lines
+
+    summary = {"reason": "interrupted", "seconds": 5.0, "inserted_steps": 3, "inserted_steps_before": 0,
+               "trajectories": [], "learner": {}}
+    plan = SimpleNamespace(track="rgb", workers=1, run_dir="/runs/my run", memory_url="/runs/my run/memory.zarr")
+    assert summary_lines(summary, plan).splitlines()[-1] == "  continue it with: python launch.py resume='/runs/my run'"
+    finished = summary_lines({**summary, "reason": "budget"}, plan)
+    assert "resume=" not in finished
