@@ -60,7 +60,9 @@ def main() -> None:
         files = list(compose("config", overrides=["scene=monuments"]).scene.files)[:args.scenes]
     out = Path(args.out).resolve()
     common = [f"preset={args.preset}", "task=evaluate", "scene=monuments", f"scene.files=[{','.join(files)}]",
-              f"policy=[{args.policy}]", f"evaluation.n_starts={args.starts}"]
+              f"policy=[{args.policy}]", f"evaluation.n_starts={args.starts}",
+              # A speed measurement: whatever file ships, perfect-depth stages or not.
+              "evaluation.allow_perfect_depth_stages=true"]
     seconds = {}
     for workers in (1, args.workers):
         run_dir = out / f"workers{workers}"

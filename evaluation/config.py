@@ -14,7 +14,7 @@ from typing import Any, Mapping
 from macarons_config.errors import ConfigError
 from macarons_config.readers import Section, integer, text
 from macarons_contracts.planners import LearnedPlanners
-from evaluation.learned_weights import TRAINED_POLICIES, WeightsChoice, choose_weights
+from evaluation.learned_weights import TRAINED_POLICIES, WeightsChoice, check_rgb_policy, choose_weights
 
 VARIANTS = ("visibility", "backprojection")
 POLICIES = ("random", "volumetric", "oracle", "macarons", "macarons_perfect_depth",
@@ -28,7 +28,7 @@ LEARNED_POLICIES = ("macarons", "macarons_perfect_depth", "macarons_untrained",
 # The keys of the `evaluation:` section.
 _KEYS = ("variant", "n_points", "sensor_range", "depth_tolerance", "cover_distance", "pixel_slack", "voxel_cells",
          "ray_stride", "steps", "n_starts", "frames_per_step", "progress", "write_trajectories", "weights",
-         "diagnostics_every", "shipped_weights")
+         "diagnostics_every", "shipped_weights", "allow_perfect_depth_stages")
 
 
 def parse_policies(value: Any) -> tuple[str, ...]:
@@ -124,6 +124,8 @@ class EvaluationConfig:
       learned planners fly with (set by from_cfg when one is asked for), else None.
     diagnostics_every: cadence of the learning diagnostics of the learned planners (and of
       training trajectories), see DiagnosticsConfig; 0: none.
+    allow_perfect_depth_stages: let `macarons` (the RGB-only policy) fly a weights file with a
+      perfect_depth training stage (refused otherwise: evaluation/learned_weights.py).
     planner: the learned planners' settings (macarons_contracts.planners.LearnedPlanners) when a
       learned policy is asked for, else None.
     """
@@ -142,6 +144,7 @@ class EvaluationConfig:
     planner: LearnedPlanners | None = None
     shipped_weights: str | None = None
     weights_used: WeightsChoice | None = None
+    allow_perfect_depth_stages: bool = False
 
     @staticmethod
     def from_dict(d: Mapping[str, Any], policy: Any = None, seed: int = 0) -> "EvaluationConfig":
@@ -177,6 +180,7 @@ class EvaluationConfig:
             weights=weights,
             shipped_weights=shipped,
             diagnostics_every=d.integer("diagnostics_every", 10, minimum=0),
+            allow_perfect_depth_stages=d.boolean("allow_perfect_depth_stages", False),
         )
 
     @staticmethod
@@ -203,6 +207,8 @@ class EvaluationConfig:
             if set(config.policies) & set(TRAINED_POLICIES):
                 # Checked here, before any scene is built: a missing or misfit file stops the run.
                 used = choose_weights(config.weights, config.shipped_weights, planner.models, planner.preset)
+                if "macarons" in config.policies:
+                    check_rgb_policy(used, config.allow_perfect_depth_stages)
                 planner = planner.with_weights(used.path)
                 config = replace(config, weights_used=used)
             config = replace(config, planner=planner)

@@ -13,16 +13,23 @@ Each trajectory file of a learned policy records what it flew with (weights_reco
 variants the weights file's path and sha256, the controls that they were untrained and their seed;
 a resumed evaluation reuses a trained variant's file only if its sha256 is the current file's
 (evaluation/reuse.py).
+
+`macarons` is the RGB-only policy: a weights file that records a stage of the perfect_depth track
+(macarons_contracts/training_record.py; a file from before the record reads as one stage of its
+metadata's track) is refused for it, naming the file and the stage, unless
+`evaluation.allow_perfect_depth_stages=true` (to evaluate older files for the tables they made);
+then the run says so in a warning.
 """
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
 from macarons_config.errors import ConfigError
+from macarons_contracts.training_record import TrainingRecordError, TrainingStage, stages_of
+from scenes.identity import file_sha256
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 # Each trained learned policy and its untrained control.
@@ -47,15 +54,6 @@ class WeightsChoice:
     origin: str
     metadata: dict | None = None
     sha256: str | None = None
-
-
-def file_sha256(path) -> str:
-    """Hex SHA-256 of the file's bytes."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def weights_path(given: str | None, shipped: str | None) -> tuple[Path, str]:
@@ -95,7 +93,44 @@ def choose_weights(given: str | None, shipped: str | None, models, preset: str |
         nets = Networks.load(path, models, preset)
     except (ValueError, FileNotFoundError) as error:
         raise ConfigError("evaluation.weights", str(error)) from error
+    try:
+        stages_of(nets.metadata, str(path))
+    except TrainingRecordError as error:
+        raise ConfigError("evaluation.weights", str(error)) from error
     return WeightsChoice(path=str(path), origin=origin, metadata=nets.metadata, sha256=file_sha256(path))
+
+
+def policy_stages(name: str, choice: WeightsChoice | None) -> tuple[TrainingStage, ...] | None:
+    """The training stages behind learned policy `name`: () for an untrained control (nothing
+    seen), the weights file's for a trained one (one unrecorded stage when there is no checked
+    file), None for a policy that does not learn."""
+    if name in UNTRAINED_POLICIES:
+        return ()
+    if name not in TRAINED_POLICIES:
+        return None
+    if choice is None:
+        return stages_of(None, "weights not checked")
+    return stages_of(choice.metadata, choice.path)
+
+
+def perfect_depth_stages(choice: WeightsChoice) -> list[tuple[int, TrainingStage]]:
+    """(number from 1, stage) of each perfect_depth stage of the file."""
+    stages = stages_of(choice.metadata, choice.path)
+    return [(number, stage) for number, stage in enumerate(stages, 1) if stage.track == "perfect_depth"]
+
+
+def check_rgb_policy(choice: WeightsChoice, allowed: bool) -> None:
+    """`macarons` flies only files whose every stage is of the RGB track; ConfigError naming the
+    file and the first perfect_depth stage otherwise, unless allowed."""
+    found = perfect_depth_stages(choice)
+    if found and not allowed:
+        number, stage = found[0]
+        total = len(stages_of(choice.metadata, choice.path))
+        raise ConfigError("evaluation.weights", f"{choice.path}: stage {number} of {total} ({stage.describe()}) "
+                                                f"trained on the perfect_depth track, and `macarons` is the RGB-only "
+                                                f"policy: fly that file as macarons_perfect_depth, or pass "
+                                                f"evaluation.allow_perfect_depth_stages=true to evaluate it as "
+                                                f"macarons anyway (older files, for the tables they made)")
 
 
 def weights_record(name: str, config) -> dict | None:
@@ -136,26 +171,26 @@ def learned_policies(config) -> dict:
         else:
             continue
         out[name]["depth"] = "network" if name in RGB_POLICIES else "ground_truth"
-        note = untrained_depth_note(name, choice)
+        if name in TRAINED_POLICIES:
+            out[name]["stages"] = [stage.as_record() if stage.recorded else {"recorded": False, "track": stage.track}
+                                   for stage in policy_stages(name, choice)]
+        note = perfect_depth_note(name, choice)
         if note:
             out[name]["note"] = note
     return out
 
 
-def untrained_depth_note(name: str, choice: WeightsChoice | None) -> str | None:
-    """Weights of the perfect-depth training track have an untrained depth network: an RGB
-    policy flying them measures that network, not the trained occupancy and coverage alone."""
-    if name != "macarons" or choice is None or not choice.metadata:
+def perfect_depth_note(name: str, choice: WeightsChoice | None) -> str | None:
+    """What `macarons` flying perfect-depth stages (evaluation.allow_perfect_depth_stages=true)
+    says in the console and results: which stages, and that its planner is then not RGB-only."""
+    if name != "macarons" or choice is None:
         return None
-    if choice.metadata.get("track", "rgb") != "perfect_depth":
+    found = perfect_depth_stages(choice)
+    if not found:
         return None
-    started_from = (choice.metadata.get("trained") or {}).get("started_from")
-    if started_from:
-        return ("these weights come from the perfect_depth training track, which does not train the depth "
-                f"network: theirs is the one of {started_from} (the run's learner.initial_weights), and the "
-                "RGB planner perceives through it")
-    return ("these weights come from the perfect_depth training track: their depth network was never "
-            "trained, and the RGB planner perceives through it")
+    said = "; ".join(f"stage {number} ({stage.describe()})" for number, stage in found)
+    return (f"evaluation.allow_perfect_depth_stages=true: {choice.path} has perfect_depth stages, so this "
+            f"`macarons` is not the RGB-only policy: {said}")
 
 
 def announcements(config) -> list[str]:

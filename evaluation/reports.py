@@ -372,18 +372,23 @@ def results_line(trajectory: Trajectory) -> dict:
 
 
 def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: EvaluationConfig,
-                  scene_descriptions: dict, resumed: dict | None = None) -> dict:
+                  scene_descriptions: dict, resumed: dict | None = None, scene_identities: dict | None = None) -> dict:
     """results.json, results.md, coverage_<scene>.png and coverage_summary.png (every scene)
     in run_dir; returns the paths. resumed: a resumed evaluation's evaluation.reuse.Reuse.summary()
-    (results.json's `resumed`), None for an evaluation flown whole."""
+    (results.json's `resumed`), None for an evaluation flown whole. scene_identities: scene name ->
+    scenes.identity.SceneIdentity, for the seen / unseen split (evaluation/seen_split.py; None:
+    every scene a trained policy may have seen is "unknown")."""
     run_dir.mkdir(parents=True, exist_ok=True)
     from evaluation.learned_weights import learned_policies, learning_gains
+    from evaluation.seen_split import split_means, split_table
 
     summary = summarise(trajectories, config.policies)
     learned = learned_policies(config)
     gains = learning_gains(summary, config.policies)
+    split = split_means(summary, config.policies, config.weights_used, scene_identities or {})
     results = {"config": config.as_dict(), "scenes_described": scene_descriptions, **summary,
-               "learned_policies": learned, "learning_adds": gains,
+               "learned_policies": learned, "learning_adds": gains, "seen_unseen": split,
+               "scene_identities": {name: identity.as_record() for name, identity in (scene_identities or {}).items()},
                **({} if resumed is None else {"resumed": resumed}),
                "trajectories": [results_line(t) for t in trajectories]}
     unrecorded = len((resumed or {}).get("without_weights_record", ()))
@@ -400,6 +405,13 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
                   f"Means over starts, then scenes; occupancy and gains every "
                   f"{config.diagnostics_every} steps and at the last (docs/evaluation.md).\n\n"
                   + diagnostics)
+    seen = split_table(split, config.policies)
+    if seen:
+        follow = (f"the baselines follow the split of `{split['headline']}`" if split["headline"]
+                  else "no trained policy is evaluated, so the baselines are not split")
+        table += ("\n# Seen and unseen scenes (mean AUC over scenes, as in the paper's Table 1)\n\n"
+                  "A learned policy has seen the scenes its weights file's training stages name, an untrained "
+                  f"control none; {follow} (docs/evaluation.md).\n\n" + seen)
     table_path.write_text(table)
     curve_paths = []
     for scene_name in summary["scenes"]:

@@ -68,8 +68,12 @@ def run_task(scenes_config, config: EvaluationConfig, run_dir: Path, stream=None
         raise RuntimeError(f"{len(results)} trajectories came back for {len(items)} asked")
     trajectories = [result.trajectory for result in results]
     records = {result.trajectory.scene_name: result.scene_record for result in results}
+    from scenes.identity import scene_identity
+
+    # Which scenes the learned policies' weights trained on is matched by these (seen / unseen).
+    identities = {scene.name: scene_identity(scene) for scene in scenes_config.scenes}
     paths = write_reports(run_dir, trajectories, config, records,
-                          resumed=None if reuse is None else reuse.summary())
+                          resumed=None if reuse is None else reuse.summary(), scene_identities=identities)
     print(paths["table"].read_text(), file=stream)
     print(f"results in {run_dir}", file=stream)
     return trajectories, paths

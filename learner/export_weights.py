@@ -5,7 +5,9 @@
 Keeps only the three networks' state dicts, parameters in fp16 (models/weights_file.py), and
 a metadata dict: the preset name and models config of the run (its config.yaml, beside the
 checkpoints/ folder, or --run-config), the training track, and what trained it (checkpoint,
-update counts, weights version, seed, the run's replay / scene / budget settings). Refuses a
+update counts, weights version, seed, the run's replay / scene / budget settings) and the record
+of where its networks learned, `stages` (macarons_contracts/training_record.py: the stages of
+the file the run started from, then this run's; learner/training_stages.py). Refuses a
 checkpoint that does not fit the run's models config and a file over the size limit (10 MB:
 nothing is written), then reads the written file back with weights_only=True into the
 configured networks, as task=evaluate will.
@@ -23,6 +25,7 @@ import yaml
 
 from macarons_config.errors import ConfigError
 from learner.checkpoint import CheckpointError, load_checkpoint
+from learner.training_stages import StagesError, checkpoint_stages
 from models.weights_file import (MAX_BYTES, NAMES, WeightsFileError, fit_problems, half_parameters,
                                  write_weights)
 
@@ -52,8 +55,12 @@ def run_config(checkpoint: Path, given: str | Path | None) -> tuple[Path, dict]:
 
 
 def export(checkpoint: str | Path, output: str | Path, config_path: str | Path | None = None,
-           max_bytes: int = MAX_BYTES) -> dict:
-    """Write the weights file; returns {"path", "bytes", "parameters", "metadata"}."""
+           max_bytes: int = MAX_BYTES, started_from: str | Path | None = None,
+           memory_run_config: str | Path | None = None) -> dict:
+    """Write the weights file; returns {"path", "bytes", "parameters", "metadata"}. started_from:
+    where the file the run started from is now (default: the checkpoint's started_from);
+    memory_run_config: for a task=replay run, the config.yaml of the run that wrote its memory
+    (default: beside memory.url)."""
     from macarons_contracts.tracks import parse_track
     from models.config import ModelsConfig
     from models.networks import Networks
@@ -85,6 +92,10 @@ def export(checkpoint: str | Path, output: str | Path, config_path: str | Path |
         halves = half_parameters(state["models"], parameters)
     except WeightsFileError as error:
         raise ExportError(f"{checkpoint}: {error}") from error
+    try:
+        stages = checkpoint_stages(state, plain, config_file, parameters, started_from, memory_run_config)
+    except StagesError as error:
+        raise ExportError(str(error)) from error
     metadata = {
         "preset": preset,
         "models": asdict(models),
@@ -100,6 +111,7 @@ def export(checkpoint: str | Path, output: str | Path, config_path: str | Path |
             "started_from": state.get("started_from"),
             "run": {key: plain[key] for key in RUN_KEYS if key in plain},
         },
+        "stages": [stage.as_record() for stage in stages],
         "exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "dtype": "parameters float16, buffers as trained",
     }
@@ -121,9 +133,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="the run's config.yaml (default: beside the checkpoint's checkpoints/ folder)")
     parser.add_argument("--max-mb", type=float, default=MAX_BYTES / 1e6,
                         help="size limit in MB (default: %(default)s)")
+    parser.add_argument("--started-from", default=None,
+                        help="where the weights file the run started from (learner.initial_weights) is now, if it "
+                             "moved; its stages come first (default: the path the checkpoint recorded)")
+    parser.add_argument("--memory-run-config", default=None,
+                        help="task=replay: the config.yaml of the run that wrote the replayed memory (its scenes are "
+                             "the ones the weights learned from; default: beside memory.url)")
     args = parser.parse_args(argv)
     try:
-        done = export(args.checkpoint, args.output, args.run_config, int(args.max_mb * 1e6))
+        done = export(args.checkpoint, args.output, args.run_config, int(args.max_mb * 1e6),
+                      args.started_from, args.memory_run_config)
     except ExportError as error:
         print(f"export_weights: {error}", file=sys.stderr)
         return 2
@@ -131,6 +150,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {done['path']}: {done['bytes'] / 1e6:.2f} MB, {done['parameters']:,} parameters in fp16; "
           f"preset {meta['preset']!r}, track {meta['track']!r}, updates {meta['trained']['updates']}, "
           f"weights version {meta['trained']['version']}")
+    from macarons_contracts.training_record import stages_of
+
+    stages = stages_of(meta, done["path"])
+    for number, stage in enumerate(stages, 1):
+        print(f"  stage {number} of {len(stages)}: {stage.describe()}")
     return 0
 
 

@@ -71,6 +71,8 @@ class Learner:
         self.version = 0
         self.initialised = False
         self.started_from: str | None = None
+        # The bytes of that file, so that an export can tell the file now at the path is the one.
+        self.started_from_sha256: str | None = None
         self.generator = torch.Generator(device=self.device).manual_seed(
             int(np.random.SeedSequence([self.seed, 7]).generate_state(1)[0]))
         self.rng = np.random.default_rng([self.seed, 11])
@@ -121,8 +123,11 @@ class Learner:
         loaded = Networks.load(path, self.settings.models)
         for name in NETWORKS:
             getattr(self.networks, name).load_state_dict(getattr(loaded, name).state_dict())
+        from scenes.identity import file_sha256
+
         self.initialised = True
         self.started_from = str(path)
+        self.started_from_sha256 = file_sha256(path)
 
     # ---- replay -----------------------------------------------------------------------------
     def _step(self, name: str, loss: torch.Tensor) -> None:
@@ -191,7 +196,7 @@ class Learner:
             # The training track, so that weights exported from this checkpoint say how they
             # were trained and a run of another track refuses to continue it (macarons_launch/training.py).
             "track": self.config.track,
-            "started_from": self.started_from,
+            "started_from": self.started_from, "started_from_sha256": self.started_from_sha256,
             # Tensors and plain data only: checkpoints are read with weights_only=True.
             "rng": {"torch": torch.get_rng_state(), "generator": self.generator.get_state(),
                     "numpy": plain(self.rng.bit_generator.state), "python": plain(random.getstate())},
@@ -216,6 +221,7 @@ class Learner:
         self.version = int(state["version"])
         self.initialised = bool(state["initialised"])
         self.started_from = state.get("started_from")
+        self.started_from_sha256 = state.get("started_from_sha256")
         self.last_loss = dict(state["last_loss"])
         torch.set_rng_state(state["rng"]["torch"])
         self._restore_generator(state["rng"]["generator"])

@@ -39,7 +39,9 @@ TRAINING_CHANGEABLE = CHANGEABLE_ON_RESUME + CHANGEABLE_DEVICES
 CHANGEABLE = ", ".join(TRAINING_CHANGEABLE)
 # What a resume of an evaluation may change: how many of the seeded starts (the first N), which
 # policies, how many Ray actors fly, the progress bar; the rest decides what a trajectory is.
-CHANGEABLE_ON_EVALUATION_RESUME = ("evaluation.n_starts", "policy", "workers", "evaluation.progress")
+CHANGEABLE_ON_EVALUATION_RESUME = ("evaluation.n_starts", "policy", "workers", "evaluation.progress",
+                                   # whether `macarons` may fly perfect-depth stages: not what a trajectory is
+                                   "evaluation.allow_perfect_depth_stages")
 # Where the run is, not what it computes.
 PLACE_KEYS = ("resume", "run_dir", "hydra")
 OVERRIDES = "overrides.yaml"

@@ -5,7 +5,9 @@ Format `macarons-weights/1`: a torch file readable with ``weights_only=True`` ho
 parameters are fp16 (the cpu preset's ~3.8 M parameters are ~7.6 MB); buffers (batch-norm
 statistics, the depth planes: a few kB) stay as trained, so that nothing derived from the
 config is rounded. ``metadata`` is plain data: the preset name, the models config it was
-trained with (``dataclasses.asdict(ModelsConfig)``), the training track and what trained it.
+trained with (``dataclasses.asdict(ModelsConfig)``), the training track, what trained it, and
+``stages``, where its networks learned (macarons_contracts/training_record.py; absent from older
+files, which read as one unrecorded stage).
 
 Written by ``python -m learner.export_weights`` from a learner checkpoint; read by
 ``Networks.load`` (models/networks.py), which also reads learner checkpoints and bare

@@ -16,3 +16,7 @@ evaluation:
   # (macarons_untrained / macarons_perfect_depth_untrained) fly fresh networks seeded with `seed`.
   weights: null
   shipped_weights: weights/macarons-${preset_name}.pt
+  # `macarons` is the RGB-only policy: a weights file recording a perfect_depth training stage is
+  # refused for it (docs/evaluation.md). true: fly it anyway, with a warning (older files such as
+  # the procedural-scenes file with perfect-depth occupancy and coverage, for the tables they made).
+  allow_perfect_depth_stages: false

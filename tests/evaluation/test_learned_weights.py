@@ -21,7 +21,7 @@ from models.config import ModelsConfig
 from models.networks import Networks
 from workers.planner import PlannerSettings, make_planner
 
-from weights_for_tests import ROOT, preset, write_weights_file
+from weights_for_tests import ROOT, preset, stage_record, write_weights_file
 
 SCENE = "scene.procedural=[{family:castle,seed:0}]"
 
@@ -192,20 +192,55 @@ def test_reports_show_what_learning_adds(tmp_path, tiny_weights):
     assert learning_gains({"scenes": {"a": {"macarons": {"auc_mean": 1.0}}}}, ["macarons"]) == {}
 
 
-def test_weights_of_the_perfect_depth_track_warn_the_rgb_planner(tmp_path, tiny_models):
+def test_macarons_refuses_a_file_with_a_perfect_depth_stage_unless_asked(tmp_path, tiny_models):
+    castle = {"source": "procedural", "name": "castle_0", "family": "castle", "seed": 0}
     path = tmp_path / "w.pt"
+    write_weights_file(path, tiny_models, stages=[stage_record("rgb", [castle], ["depth"]),
+                                                  stage_record("perfect_depth", [castle], ["occupancy", "coverage"])])
+    with pytest.raises(ConfigError) as error:
+        launched_config(composed("policy=[random,macarons]", f"evaluation.weights={path}"))
+    message = str(error.value)
+    assert error.value.key == "evaluation.weights" and str(path) in message
+    assert "stage 2 of 2 (track 'perfect_depth', task train, networks occupancy+coverage" in message
+    assert "evaluation.allow_perfect_depth_stages=true" in message
+    # The perfect-depth policy flies it; `macarons` too when asked, with a warning naming the stage.
+    assert launched_config(composed("policy=[macarons_perfect_depth]", f"evaluation.weights={path}"))
+    config = launched_config(composed("policy=[macarons,macarons_perfect_depth]", f"evaluation.weights={path}",
+                                      "evaluation.allow_perfect_depth_stages=true"))
+    warnings = [line for line in announcements(config) if ": warning:" in line]
+    assert len(warnings) == 1 and warnings[0].startswith("macarons: warning:")
+    assert "stage 2 (track 'perfect_depth'" in warnings[0] and "stage 1" not in warnings[0]
+    # Every stage on the RGB track: no refusal, no warning.
+    write_weights_file(path, tiny_models, stages=[stage_record("rgb", [castle])])
+    config = launched_config(composed("policy=[macarons]", f"evaluation.weights={path}"))
+    assert not [line for line in announcements(config) if ": warning:" in line]
+    assert [s["track"] for s in config.as_dict()["weights_used"]["metadata"]["stages"]] == ["rgb"]
+    # A file from before the record reads as one stage of its metadata's track.
     write_weights_file(path, tiny_models, track="perfect_depth")
-    config = launched_config(composed("policy=[macarons,macarons_perfect_depth]",
-                                                f"evaluation.weights={path}"))
-    lines = announcements(config)
-    assert any(line.startswith("macarons: warning:") and "never trained" in line for line in lines)
-    assert not any(line.startswith("macarons_perfect_depth: warning") for line in lines)
-    # A perfect-depth run that started from a weights file carries that file's depth network.
-    write_weights_file(path, tiny_models, track="perfect_depth", started_from="weights/earlier.pt")
-    lines = announcements(launched_config(composed("policy=[macarons]", f"evaluation.weights={path}")))
-    warning = next(line for line in lines if line.startswith("macarons: warning:"))
-    assert "never trained" not in warning and "theirs is the one of weights/earlier.pt" in warning
-    assert any("started from weights/earlier.pt" in line for line in lines)
+    with pytest.raises(ConfigError, match=r"stage 1 of 1 \(not recorded: .*track 'perfect_depth'"):
+        launched_config(composed("policy=[macarons]", f"evaluation.weights={path}"))
+    # A malformed record is refused naming the file and the stage.
+    write_weights_file(path, tiny_models, stages=[stage_record("rgb"), dict(stage_record("rgb"), track="lidar")])
+    with pytest.raises(ConfigError, match=r"w\.pt: stage 2 of 2: track 'lidar'"):
+        launched_config(composed("policy=[macarons_perfect_depth]", f"evaluation.weights={path}"))
+
+
+def test_the_old_procedural_perfect_depth_file_needs_the_override_for_macarons():
+    from macarons_contracts.training_record import stages_of
+
+    # The file of procedural scenes with perfect-depth occupancy and coverage, under its name
+    # that says so once renamed.
+    old = next(path for path in (ROOT / "weights" / "macarons-cpu-procedural-perfect-depth.pt",
+                                 ROOT / "weights" / "macarons-cpu.pt") if path.is_file())
+    metadata = Networks.load(old, ModelsConfig.from_dict(preset("cpu")["models"]), "cpu").metadata
+    assert "stages" not in metadata and metadata["track"] == "perfect_depth"
+    assert [(s.recorded, s.track) for s in stages_of(metadata, str(old))] == [(False, "perfect_depth")]
+    with pytest.raises(ConfigError, match="stage 1 of 1") as error:
+        launched_config(composed("policy=[macarons]", f"evaluation.weights={old}", preset_name="cpu"))
+    assert str(old) in str(error.value)
+    config = launched_config(composed("policy=[macarons]", f"evaluation.weights={old}",
+                                      "evaluation.allow_perfect_depth_stages=true", preset_name="cpu"))
+    assert config.weights_used.path == str(old)
 
 
 def test_task_evaluate_reports_trained_and_untrained_side_by_side(tmp_path, tiny_weights):
