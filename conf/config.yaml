@@ -21,6 +21,12 @@ track: rgb
 # null: Hydra's output folder for this job (HydraConfig runtime.output_dir).
 run_dir: null
 resume: null
+# The learner's own keys are the preset's (`learner:` in conf/preset/); this one is the same for
+# every preset. true: a resume whose checkpoints/latest.pt is missing or cannot be read starts
+# the learner fresh (learner.initial_weights, or new networks) instead of being refused; for the
+# session whose command says so only (a resume may set it, the next one is refused again).
+learner:
+  fresh_on_resume: false
 # When a training run stops by itself: trajectories per explorer and/or minutes (first reached);
 # `budget=null` runs until stopped (Ctrl-C: clean stop with a final checkpoint).
 budget:
@@ -51,6 +57,17 @@ ray:
 hydra:
   job:
     chdir: false
+    # A sweep job's folder says its overrides (paths left out: they would nest folders).
+    config:
+      override_dirname:
+        exclude_keys: [run_dir, resume, memory, memory.url, learner.initial_weights, evaluation.weights, scene.files,
+                       hydra.sweep.dir]
+  sweep:
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  # A sweep's table (results.md, results.csv) in its folder once every job has run.
+  callbacks:
+    sweep_table:
+      _target_: macarons_launch.sweep_table.SweepTable
   # After the project's own help (macarons_launch/help.py): the config groups, not the
   # 200-line config dump (`python launch.py --cfg job` prints that).
   help:

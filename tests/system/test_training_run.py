@@ -227,11 +227,19 @@ def test_a_two_job_sweep_runs_both(tmp_path):
     assert "[0:00 elapsed, ETA " in run.stdout and "step 0/2" in run.stdout and "weights version" in run.stdout
     # Ray's own lines go to each job's logs/ray.log, not to the console.
     assert "Started a local Ray instance" not in run.stdout + run.stderr
+    # Job folders say their overrides; the sweep's table has a row per job.
+    jobs = {job: next(tmp_path.glob(f"{job}_*")) for job in (0, 1)}
+    assert "replay.depth=0" in jobs[0].name and "replay.depth=1" in jobs[1].name
     for job in (0, 1):
-        assert "INFO ray" in (tmp_path / str(job) / "logs" / "ray.log").read_text()
-    summaries = {json.loads((tmp_path / str(job) / "summary.json").read_text())["learner"]["updates"]["depth"]
+        assert "INFO ray" in (jobs[job] / "logs" / "ray.log").read_text()
+    summaries = {json.loads((jobs[job] / "summary.json").read_text())["learner"]["updates"]["depth"]
                  for job in (0, 1)}
     assert summaries == {0, 2}
+    with open(tmp_path / "results.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [row["job"] for row in rows] == [jobs[0].name, jobs[1].name]
+    assert "replay.depth=1" in rows[1]["overrides"] and rows[1]["reason"] == "budget"
+    assert (tmp_path / "results.md").read_text().count("\n| ") == 3       # header + 2 jobs
 
 
 def test_replay_task_trains_the_learner_alone_on_an_existing_memory(smoke_run, tmp_path):
