@@ -8,7 +8,6 @@ the trajectories it reuses exactly as flown ones).
 from __future__ import annotations
 
 import json
-import os
 import re
 from collections import defaultdict
 from pathlib import Path
@@ -23,6 +22,7 @@ from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
 from evaluation.metrics import mean_std
 from evaluation.runner import Trajectory
 from evaluation.trajectory_file import TRAJECTORY_FORMAT, TrajectoryFileError
+from macarons_config.safe_files import atomic_writer, make_folder, write_atomic
 
 CAMERA_CONVENTION = (
     "world_T_cam 4x4 maps camera to world coordinates; OpenCV camera axes "
@@ -46,11 +46,17 @@ def _json_ready(value):
 
 
 def _write_json(path: Path, payload) -> None:
-    """Write through a temporary file so a crash never leaves half a file."""
-    temporary = path.with_name(path.name + ".tmp")
-    with open(temporary, "w") as handle:
+    """Write through a temporary file so a crash never leaves half a file, and never through a
+    symbolic link (macarons_config.safe_files: a link planted in the run folder is refused)."""
+    with atomic_writer(path) as handle:
         json.dump(_json_ready(payload), handle, indent=1)
-    os.replace(temporary, path)
+
+
+def _save_figure(figure, path: Path) -> None:
+    """figure.savefig(path) through safe_files (matplotlib's own open follows links)."""
+    path = Path(path)
+    with atomic_writer(path, binary=True) as handle:
+        figure.savefig(handle, format=path.suffix.lstrip(".") or "png")
 
 
 def safe_name(text: str) -> str:
@@ -150,7 +156,7 @@ def trajectory_from_record(record: dict, source: str = "trajectory record") -> T
 
 def write_trajectory(folder: Path, trajectory: Trajectory, scene, config: EvaluationConfig,
                      n_points: int, scene_entry: dict | None = None) -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
+    make_folder(folder)
     path = folder / trajectory_filename(trajectory)
     _write_json(path, trajectory_record(trajectory, scene, config, n_points, scene_entry))
     return path
@@ -304,7 +310,7 @@ def plot_curves(path: Path, scene_name: str, trajectories: Sequence[Trajectory],
     axes.grid(alpha=0.3)
     axes.legend(loc="lower right")
     figure.tight_layout()
-    figure.savefig(path)
+    _save_figure(figure, path)
     plt.close(figure)
 
 
@@ -355,7 +361,7 @@ def plot_summary(path: Path, trajectories: Sequence[Trajectory], policies: Seque
     axes.grid(alpha=0.3)
     axes.legend(loc="lower right")
     figure.tight_layout()
-    figure.savefig(path)
+    _save_figure(figure, path)
     plt.close(figure)
 
 
@@ -378,7 +384,7 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
     (results.json's `resumed`), None for an evaluation flown whole. scene_identities: scene name ->
     scenes.identity.SceneIdentity, for the seen / unseen split (evaluation/seen_split.py; None:
     every scene a trained policy may have seen is "unknown")."""
-    run_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(run_dir)
     from evaluation.learned_weights import learned_policies, learning_gains
     from evaluation.seen_split import split_means, split_table
 
@@ -412,7 +418,7 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
         table += ("\n# Seen and unseen scenes (mean AUC over scenes, as in the paper's Table 1)\n\n"
                   "A learned policy has seen the scenes its weights file's training stages name, an untrained "
                   f"control none; {follow} (docs/evaluation.md).\n\n" + seen)
-    table_path.write_text(table)
+    write_atomic(table_path, table)
     curve_paths = []
     for scene_name in summary["scenes"]:
         path = run_dir / f"coverage_{safe_name(scene_name)}.png"

@@ -8,15 +8,22 @@ None) and are read with ``torch.load(weights_only=True)``: a run folder may come
 anyone, and a full unpickle of its `latest.pt` would run whatever code the file carries.
 A new checkpoint is read back that way before it replaces the previous one, so a state
 that would not load again is refused when it is saved, not when the run is resumed.
+
+Neither the checkpoint nor its temporary file is ever opened through a symbolic link
+(macarons_config.safe_files): a link planted in a run folder would otherwise receive the
+checkpoint's bytes, or hand the loader a file chosen by whoever planted it. A save that fails
+(disk full) removes its temporary file and leaves the previous checkpoint as it was.
 """
 
 from __future__ import annotations
 
-import os
+import io
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from macarons_config.safe_files import UnsafeFileError, atomic_writer, make_folder, open_file
 
 FORMAT = "macarons-learner-checkpoint/1"
 LATEST = "latest.pt"
@@ -46,19 +53,17 @@ def save_checkpoint(state: dict, path: str | Path) -> Path:
     from models.weights_file import load_error_reason
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(temporary, "wb") as handle:
-        torch.save({"format": FORMAT, **state}, handle)
-        handle.flush()
-        os.fsync(handle.fileno())
+    buffer = io.BytesIO()
+    torch.save({"format": FORMAT, **state}, buffer)
     try:
-        torch.load(temporary, map_location="cpu", weights_only=True)
+        # Read back from the very bytes to be written, before they replace the previous checkpoint.
+        torch.load(io.BytesIO(buffer.getvalue()), map_location="cpu", weights_only=True)
     except Exception as error:
-        temporary.unlink()
         raise CheckpointError(f"checkpoint {path} not written: the state would not load back with "
                               f"weights_only=True ({load_error_reason(error)})") from error
-    os.replace(temporary, path)
+    make_folder(path.parent)
+    with atomic_writer(path, binary=True, what="a learner checkpoint") as handle:
+        handle.write(buffer.getbuffer())
     return path
 
 
@@ -68,10 +73,13 @@ def load_checkpoint(path: str | Path) -> dict:
     from models.weights_file import load_error_reason
 
     path = Path(path)
-    if not path.is_file():
+    if not path.is_file() and not path.is_symlink():
         raise CheckpointError(f"checkpoint not found: {path}")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        with open_file(path, "rb") as handle:
+            state = torch.load(handle, map_location="cpu", weights_only=True)
+    except UnsafeFileError as error:
+        raise CheckpointError(str(error)) from error
     except Exception as error:  # torch raises many types for a damaged or unsafe file
         raise CheckpointError(f"checkpoint {path} cannot be read with weights_only=True: "
                               f"{load_error_reason(error)}") from error

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import torch
 
+from macarons_config.safe_files import make_folder, open_file
 from learner.checkpoint import LATEST
 from learner.config import NETWORKS, LearnerConfig
 from learner.learner import Learner, UpdateResult
@@ -49,7 +50,7 @@ class _CsvLog:
         if path.exists():
             _cut_torn_row(path)
         fresh = not path.exists() or path.stat().st_size == 0
-        self._file = open(path, "a", newline="")
+        self._file = open_file(path, "a", newline="")
         self._csv = csv.writer(self._file)
         if fresh:
             self._csv.writerow(fields)
@@ -67,7 +68,7 @@ class _CsvLog:
 
 def _cut_torn_row(path: Path) -> None:
     """Truncate the file after its last newline (to nothing if it has none)."""
-    with open(path, "rb+") as f:
+    with open_file(path, "r+b") as f:
         size = end = f.seek(0, 2)
         while end > 0:
             start = max(end - 4096, 0)
@@ -95,15 +96,14 @@ class MetricsLog:
     REPLAY_FIELDS = ("network", "update", "explorer", "trajectory", "step", "newest")
 
     def __init__(self, run_dir: str | Path):
-        folder = Path(run_dir) / "metrics"
-        folder.mkdir(parents=True, exist_ok=True)
+        folder = make_folder(Path(run_dir) / "metrics")
         self._updates = _CsvLog(folder / "learner.csv", self.FIELDS)
         self._replay = _CsvLog(folder / "replay.csv", self.REPLAY_FIELDS)
         self.path, self.replay_path = self._updates.path, self._replay.path
         try:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._board = SummaryWriter(str(Path(run_dir) / "tensorboard" / "learner"))
+            self._board = SummaryWriter(str(make_folder(Path(run_dir) / "tensorboard" / "learner")))
         except ImportError:  # tensorboard is optional for the CSV to work
             self._board = None
 

@@ -16,13 +16,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from macarons_config.errors import ConfigError
 from macarons_config.readers import integer, optional
+from macarons_config.safe_files import make_folder, write_atomic
 from macarons_launch.config import plain_config, run_dir_of
 from macarons_launch.scene_checks import check_scene_files
 
 
 def evaluate_task(cfg: DictConfig, overrides=None) -> None:
     from evaluation.config import EvaluationConfig
-    from macarons_launch.run_folder import OVERRIDES, resolved_evaluation
+    from macarons_launch.run_folder import OVERRIDES, check_links, resolved_evaluation
     from scenes.config import ScenesConfig
     from workers.planner import PlannerSettings
 
@@ -34,6 +35,7 @@ def evaluate_task(cfg: DictConfig, overrides=None) -> None:
     config = EvaluationConfig.from_cfg(plain, planners=PlannerSettings.from_cfg)
     scenes_config = ScenesConfig.from_cfg(plain)
     check_scene_files(scenes_config)
+    check_links(run_dir, "resume" if resumed else "run_dir")
     saved = run_dir / "config.yaml"
     other = OmegaConf.load(saved).get("task_name") if saved.is_file() else None
     if other not in (None, "evaluate"):
@@ -56,11 +58,11 @@ def evaluate_task(cfg: DictConfig, overrides=None) -> None:
         # Every existing trajectory file is checked before anything is written.
         reuse = plan_reuse(scenes_config, config, run_dir / "trajectories",
                            evaluation_items(len(scenes_config.scenes), config))
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
+    make_folder(run_dir)
+    write_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(plain)))
     if overrides is not None and not resumed:
         # The command that made the evaluation: a resume's overrides are read as changes to it.
-        (run_dir / OVERRIDES).write_text(OmegaConf.to_yaml(OmegaConf.create(list(overrides))))
+        write_atomic(run_dir / OVERRIDES, OmegaConf.to_yaml(OmegaConf.create(list(overrides))))
 
     from evaluation.task import fly_in_process, run_task
     from macarons_launch.devices import placement

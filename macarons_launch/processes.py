@@ -22,6 +22,8 @@ import socket
 import time
 from pathlib import Path
 
+from macarons_config.safe_files import UnsafeFileError, read_text, write_atomic
+
 RECORD = "ray_processes.json"
 FORMAT = "macarons-ray-processes/1"
 
@@ -109,9 +111,7 @@ class ProcessRecord:
             return
         record = {"format": FORMAT, "host": socket.gethostname(), "boot_id": boot_id(), "driver": self.driver,
                   "processes": list(self._processes.values())}
-        temporary = self.path.with_name(f".{RECORD}.tmp")
-        temporary.write_text(json.dumps(record, indent=1))
-        os.replace(temporary, self.path)
+        write_atomic(self.path, json.dumps(record, indent=1))
         self._written = set(self._processes)
 
     def remove(self) -> list[dict]:
@@ -129,8 +129,9 @@ def stop_leftovers(run_dir: str | Path, grace_s: float = 5.0) -> list[dict]:
     is of another host or boot, or when its driver still runs."""
     path = Path(run_dir) / RECORD
     try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError):
+        # Never through a link: a record planted elsewhere would choose which processes to stop.
+        record = json.loads(read_text(path))
+    except (OSError, ValueError, UnsafeFileError):
         return []
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         return []

@@ -9,6 +9,8 @@ import os
 from contextlib import contextmanager
 from pathlib import Path
 
+from macarons_config.safe_files import make_folder, open_file
+
 
 @contextmanager
 def ray_for_run(run_dir: Path, address: str | None, num_cpus: int | None, log_to_console: bool):
@@ -87,9 +89,8 @@ def ray_log_file(run_dir: Path) -> logging.Handler:
     sweep writes its own folder's)."""
     import ray
 
-    folder = Path(run_dir) / "logs"
-    folder.mkdir(parents=True, exist_ok=True)
-    handler = logging.FileHandler(folder / "ray.log")
+    folder = make_folder(Path(run_dir) / "logs")
+    handler = _LogFile(open_file(folder / "ray.log", "a"))
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     logger = logging.getLogger("ray")
     logger.addHandler(handler)
@@ -99,6 +100,18 @@ def ray_log_file(run_dir: Path) -> logging.Handler:
     logger.info("Ray %s, node %s, gcs %s (session %s)", ray.__version__, ray.util.get_node_ip_address(),
                 context.gcs_address, getattr(ray._private.worker.global_worker.node, "session_name", "?"))
     return handler
+
+
+class _LogFile(logging.StreamHandler):
+    """A log file opened by the caller (never through a link: safe_files.open_file), closed
+    with the handler (logging.FileHandler opens its own, following links)."""
+
+    def close(self) -> None:
+        try:
+            self.flush()
+            self.stream.close()
+        finally:
+            super().close()
 
 
 LOOPBACK = "127.0.0.1"

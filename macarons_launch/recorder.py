@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
 from macarons_config.errors import ConfigError
+from macarons_config.safe_files import atomic_writer, make_folder, open_file, read_text, write_atomic
 
 # The learning diagnostics (ground truth, logged, never trained on) close each row.
 TRAJECTORY_FIELDS = ("explorer", "trajectory", "scene", "start_pose", "steps", "seconds", "steps_per_s",
@@ -28,7 +28,7 @@ def finished_trajectories(run_dir: Path) -> dict[int, int]:
     path = Path(run_dir) / RUN_STATE
     if path.is_file():
         try:
-            state = json.loads(path.read_text())
+            state = json.loads(read_text(path))
             if state.get("format") != RUN_STATE_FORMAT:
                 raise ValueError(f"format {state.get('format')!r}, expected {RUN_STATE_FORMAT!r}")
             return {int(k): int(v) for k, v in state["finished_trajectories"].items()}
@@ -49,7 +49,7 @@ def trajectory_rows(run_dir: Path) -> list[dict]:
     if not path.is_file():
         return []
     rows = []
-    with open(path, newline="") as handle:
+    with open_file(path, "r", newline="") as handle:
         for row in csv.DictReader(handle):
             if not (row.get("explorer") or "").isdigit():
                 continue
@@ -64,7 +64,7 @@ def upgrade_trajectory_csv(path: Path) -> None:
     older run) is rewritten with the full header, its rows' new columns empty (atomically)."""
     if not path.is_file():
         return
-    with open(path, newline="") as handle:
+    with open_file(path, "r", newline="") as handle:
         header = next(csv.reader(handle), None)
         rows = list(csv.DictReader(handle, fieldnames=header)) if header else []
     if header is None or tuple(header) == TRAJECTORY_FIELDS:
@@ -72,12 +72,10 @@ def upgrade_trajectory_csv(path: Path) -> None:
     if not set(header) <= set(TRAJECTORY_FIELDS):
         raise ConfigError("resume", f"{path} has columns {sorted(set(header) - set(TRAJECTORY_FIELDS))} "
                                     f"this version does not write")
-    temporary = path.with_name(f".{path.name}.tmp")
-    with open(temporary, "w", newline="") as handle:
+    with atomic_writer(path, newline="") as handle:
         writer = csv.DictWriter(handle, TRAJECTORY_FIELDS)
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(temporary, path)
 
 
 def last_diagnostics(rows) -> dict | None:
@@ -99,11 +97,8 @@ def last_diagnostics(rows) -> dict | None:
 
 def write_run_state(run_dir: Path, finished: dict[int, int]) -> None:
     """Atomic: a reader (or a crash) sees the previous state or this one, never a mix."""
-    path = Path(run_dir) / RUN_STATE
-    temporary = path.with_name(f".{RUN_STATE}.tmp")
-    temporary.write_text(json.dumps({"format": RUN_STATE_FORMAT,
-                                     "finished_trajectories": {str(k): v for k, v in sorted(finished.items())}}))
-    os.replace(temporary, path)
+    write_atomic(Path(run_dir) / RUN_STATE, json.dumps({
+        "format": RUN_STATE_FORMAT, "finished_trajectories": {str(k): v for k, v in sorted(finished.items())}}))
 
 
 def remaining_trajectories(budget_per_explorer: int | None, workers: int, finished: dict[int, int]) -> dict:
@@ -127,18 +122,19 @@ class Recorder:
         self.finished_before = finished_trajectories(self.run_dir)
         self.finished = dict(self.finished_before)
         metrics = self.run_dir / "metrics"
-        (metrics / "coverage").mkdir(parents=True, exist_ok=True)
+        make_folder(metrics)
+        make_folder(metrics / "coverage")
         self._csv_path = metrics / "trajectories.csv"
         upgrade_trajectory_csv(self._csv_path)
         fresh = not self._csv_path.exists()
-        self._csv_file = open(self._csv_path, "a", newline="")
+        self._csv_file = open_file(self._csv_path, "a", newline="")
         self._csv = csv.writer(self._csv_file)
         if fresh:
             self._csv.writerow(TRAJECTORY_FIELDS)
         try:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._board = SummaryWriter(str(self.run_dir / "tensorboard" / "explorers"))
+            self._board = SummaryWriter(str(make_folder(self.run_dir / "tensorboard" / "explorers")))
         except ImportError:
             self._board = None
 
@@ -161,7 +157,7 @@ class Recorder:
         write_run_state(self.run_dir, self.finished)
         if coverage or summary.get("diagnostics"):
             name = f"explorer{summary['explorer']:03d}_trajectory{summary['trajectory']:05d}.json"
-            (self.run_dir / "metrics" / "coverage" / name).write_text(json.dumps(summary))
+            write_atomic(self.run_dir / "metrics" / "coverage" / name, json.dumps(summary))
         if self._board is not None:
             scalars = {"auc": summary.get("auc"), **{key: summary.get(key) for key in DIAGNOSTIC_KEYS}}
             for tag, value in scalars.items():
@@ -190,5 +186,5 @@ def write_summary(summary: dict, plan, inserted_before: int, inserted: int) -> d
     aucs = [t["auc"] for t in summary["trajectories"] if t.get("auc") is not None]
     summary["objective"] = float(sum(aucs[-plan.workers:]) / len(aucs[-plan.workers:])) if aucs else None
     summary["diagnostics"] = last_diagnostics(summary["trajectories"])
-    (plan.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_atomic(plan.run_dir / "summary.json", json.dumps(summary, indent=2))
     return summary

@@ -20,15 +20,23 @@ runs its remaining checks under that lock; a refusal releases it and removes wha
 created (lock files, folders that did not exist), so a refused launch leaves the folder as it
 found it. Once accepted, the Ray processes a dead earlier session of the folder left running
 are stopped (processes).
+
+No file of a run folder is a symbolic link (check_links): a run writes its records there (its
+lock, config.yaml, summary.json, checkpoints, metrics), and through a link planted in a folder
+that anyone else can write it would overwrite the link's target. A link is refused naming it,
+before the folder's config.yaml is even read; the writes themselves never follow one either
+(macarons_config.safe_files).
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
 from macarons_config.errors import ConfigError
+from macarons_config.safe_files import UnsafeFileError, refuse_link
 from macarons_launch.config import CONF, plain_config, run_dir_of
 
 # What a resume may change: explorers, budget, Ray, the display and polling, fault injection.
@@ -45,6 +53,30 @@ CHANGEABLE_ON_EVALUATION_RESUME = ("evaluation.n_starts", "policy", "workers", "
 # Where the run is, not what it computes.
 PLACE_KEYS = ("resume", "run_dir", "hydra")
 OVERRIDES = "overrides.yaml"
+# Folders of a run folder that hold data of their own, not the run's records: a memory is many
+# chunk files written by zarr (and may be a link to a larger disk, by its owner's choice).
+NOT_RECORDS = ("memory.zarr",)
+
+
+def check_links(folder: Path, key: str, also: tuple[Path, ...] = ()) -> None:
+    """ConfigError (key `key`) naming the first symbolic link among the files and folders of
+    the run folder `folder` (its memory's content aside), or among `also` (a memory's lock
+    file). Read-only, so it runs before anything else looks into the folder."""
+    try:
+        for path in also:
+            refuse_link(path)
+        if folder.is_symlink():
+            refuse_link(folder)
+        if not folder.is_dir():
+            return
+        for root, folders, files in os.walk(folder):
+            if Path(root) == folder:
+                folders[:] = [name for name in folders if name not in NOT_RECORDS]
+                files = [name for name in files if name not in NOT_RECORDS]
+            for name in files + folders:
+                refuse_link(Path(root) / name)
+    except UnsafeFileError as error:
+        raise ConfigError(key, str(error)) from None
 
 
 class _Absent:
@@ -63,7 +95,9 @@ def task_of(cfg) -> str | None:
     resume = cfg.get("resume")
     if resume is None:
         return cfg.get("task_name")
-    saved = Path(str(resume)).expanduser().resolve() / "config.yaml"
+    folder = Path(str(resume)).expanduser().resolve()
+    check_links(folder, "resume")
+    saved = folder / "config.yaml"
     return OmegaConf.load(saved).get("task_name") if saved.is_file() else cfg.get("task_name")
 
 
@@ -77,6 +111,7 @@ def resolved_config(cfg, overrides: list[str] | None) -> tuple[dict, Path, bool]
     resume = plain.get("resume")
     if resume is None:
         run_dir = run_dir_of(cfg)
+        check_links(run_dir, "run_dir")
         saved = run_dir / "config.yaml"
         if saved.is_file():
             run = plain_config(OmegaConf.load(saved))
@@ -129,6 +164,7 @@ def _resumed_folder(plain: dict) -> Path:
     """The folder `resume=` names, once it is known to hold a run and the command's run_dir,
     if any, is that folder."""
     folder = Path(str(plain["resume"])).expanduser().resolve()
+    check_links(folder, "resume")
     if not (folder / "config.yaml").is_file():
         raise ConfigError("resume", f"{folder} is not a run folder (no config.yaml there)")
     if plain.get("run_dir") and Path(str(plain["run_dir"])).expanduser().resolve() != folder:
@@ -279,10 +315,12 @@ class Claim:
         self.run_dir = Path(run_dir)
         self.created: list[Path] = []
         self.locks = []
+        lock = memory_lock_path(memory_url) if memory_url else None
+        # Before the first lock file is made: a link anywhere the run writes is refused first.
+        check_links(self.run_dir, key, () if lock is None else (lock,))
         try:
             self._make(self.run_dir)
             self.locks.append(acquire(self.run_dir / RUN_LOCK, f"run folder {self.run_dir}", key))
-            lock = memory_lock_path(memory_url) if memory_url else None
             if lock is not None and lock.parent != self.run_dir:
                 self._make(lock.parent)
             if lock is not None:

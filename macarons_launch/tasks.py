@@ -10,6 +10,7 @@ import sys
 from omegaconf import DictConfig
 
 from macarons_config.errors import ConfigError
+from macarons_config.safe_files import UnsafeFileError
 from macarons_launch.evaluate import evaluate_task
 
 EXIT_BAD_CONFIG = 2
@@ -61,3 +62,8 @@ def dispatch(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     except MeshError as error:
         print(f"invalid scene input: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except UnsafeFileError as error:
+        # A link where a run file goes, found at the write itself (the launch checks the run
+        # folder for links before anything is written; this is one planted since).
+        print(f"refused: {error}", file=sys.stderr)
+        return EXIT_BAD_CONFIG

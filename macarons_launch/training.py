@@ -17,6 +17,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from macarons_config.errors import ConfigError
+from macarons_config.safe_files import write_atomic, write_new
 from macarons_launch.display import summary_lines, track_line
 from macarons_launch.memory import open_memory
 from macarons_launch.plan import SystemPlan, plan_of
@@ -96,11 +97,11 @@ def _run(plan: SystemPlan, plain: dict, task: str, overrides: list[str] | None =
 def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, state, checkpoint: Path, spent: bool) -> dict:
     from memory_store.errors import MemoryStoreError
 
-    (plan.run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
+    write_atomic(plan.run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(plain)))
     if overrides is not None and not plan.resumed and not (plan.run_dir / OVERRIDES).exists():
         # The command that made the run: a resume's overrides are read as changes to it (a
         # resume's own do not make the run's config, so a run without the file stays without).
-        (plan.run_dir / OVERRIDES).write_text(OmegaConf.to_yaml(OmegaConf.create(list(overrides))))
+        write_new(plan.run_dir / OVERRIDES, OmegaConf.to_yaml(OmegaConf.create(list(overrides))))
     try:
         store = open_memory(plan, task)
     except MemoryStoreError as error:

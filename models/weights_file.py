@@ -18,12 +18,12 @@ Written by ``python -m learner.export_weights`` from a learner checkpoint; read 
 from __future__ import annotations
 
 import io
-import os
 from pathlib import Path
 from typing import Any, Mapping
 
 import torch
 
+from macarons_config.safe_files import make_folder, write_atomic
 from models.config import NETWORK_NAMES
 
 FORMAT = "macarons-weights/1"
@@ -75,10 +75,8 @@ def write_weights(path: str | Path, models: Mapping, metadata: Mapping[str, Any]
         raise WeightsFileError(f"{path}: the weights would take {len(data) / 1e6:.2f} MB, over the "
                                f"{max_bytes / 1e6:.2f} MB limit of a file that ships with the repository "
                                f"(nothing written)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    temporary.write_bytes(data)
-    os.replace(temporary, path)
+    # Never through a link, and through a temporary file of a random name (safe_files).
+    write_atomic(make_folder(path.parent) / path.name, data, what="a weights file")
     return len(data)
 
 

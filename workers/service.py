@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from macarons_config.safe_files import write_new
 from macarons_contracts.ground_truth import GroundTruthLog
 from memory_store.config import MemoryConfig
 from models.config import ModelsConfig
@@ -139,8 +140,8 @@ class ExplorerService:
         fault = self.spec.fault
         if fault and int(fault.get("explorer", -1)) == self.explorer_id and self.steps == int(fault["after_steps"]):
             marker = Path(self.spec.run_dir) / f".fault_explorer_{self.explorer_id}"
-            if not marker.exists():
-                marker.write_text("killed once by fault injection\n")
+            if not marker.exists() and not marker.is_symlink():
+                write_new(marker, "killed once by fault injection\n")     # never through a link
                 os._exit(17)
         if self._stopping:
             raise StopRequested()

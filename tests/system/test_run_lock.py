@@ -99,3 +99,50 @@ def test_a_refused_claim_removes_the_folders_it_made(tmp_path, holder):
     with pytest.raises(ConfigError, match="memory"):
         Claim(tmp_path / "new" / "run", str(memory), "run_dir")
     assert not (tmp_path / "new").exists()
+
+
+# Bytes no console should see from a lock file: text that looks like a record, and a terminal escape.
+PLANTED = b'{"pid": 1, "command": "SECRET-TOKEN\x1b[2J' + b"\xff" * 20
+
+
+@pytest.mark.parametrize("dangling", [False, True])
+def test_a_lock_file_that_is_a_link_is_refused_and_its_target_left_alone(tmp_path, dangling):
+    victim = tmp_path / "victim"
+    if not dangling:
+        victim.write_text("precious\n")
+    path = tmp_path / RUN_LOCK
+    path.symlink_to(victim)
+    with pytest.raises(ConfigError) as error:
+        acquire(path, f"run folder {tmp_path}", "resume")
+    assert f"{path} is a symbolic link" in str(error.value) and "config key 'resume'" in str(error.value)
+    assert victim.read_text() == "precious\n" if not dangling else not victim.exists()
+    assert path.is_symlink()                                           # refused, not removed either
+
+
+def test_an_unreadable_lock_record_is_never_echoed(tmp_path, holder):
+    # Free (its process gone): taken over, and the console line says so without its bytes.
+    path = tmp_path / RUN_LOCK
+    path.write_bytes(PLANTED)
+    claim = Claim(tmp_path, None, "resume")
+    lines = claim.accept()
+    assert lines == [f"{path}: took over the lock of another process (its lock record, {len(PLANTED)} bytes, "
+                     f"cannot be read), which has ended"]
+    claim.release()
+    # Held: the refusal names the file and the record's size, none of its bytes.
+    held = tmp_path / "held.lock"
+    holder(held)
+    held.write_bytes(PLANTED)
+    with pytest.raises(ConfigError) as error:
+        acquire(held, "run folder x", "resume")
+    message = str(error.value)
+    assert f"its lock record, {len(PLANTED)} bytes, cannot be read" in message and str(held) in message
+    assert "SECRET" not in message and "\x1b" not in message and "\ufffd" not in message
+
+
+def test_a_readable_record_is_shown_as_printable_text_only(tmp_path, holder):
+    held = tmp_path / "held.lock"
+    holder(held)
+    held.write_text(json.dumps({"pid": 7, "host": socket.gethostname(), "command": "run \x1b[2J\x07now"}))
+    with pytest.raises(ConfigError) as error:
+        acquire(held, "run folder x", "resume")
+    assert "pid 7 on host" in str(error.value) and "`run ?[2J?now`" in str(error.value)
