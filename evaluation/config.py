@@ -28,7 +28,8 @@ LEARNED_POLICIES = ("macarons", "macarons_perfect_depth", "macarons_untrained",
 # The keys of the `evaluation:` section.
 _KEYS = ("variant", "n_points", "sensor_range", "depth_tolerance", "cover_distance", "pixel_slack", "voxel_cells",
          "ray_stride", "steps", "n_starts", "frames_per_step", "progress", "write_trajectories", "weights",
-         "diagnostics_every", "shipped_weights", "allow_perfect_depth_stages")
+         "diagnostics_every", "shipped_weights", "allow_perfect_depth_stages", "reconstruction_tau",
+         "reconstruction_points")
 
 
 def parse_policies(value: Any) -> tuple[str, ...]:
@@ -99,10 +100,14 @@ class DiagnosticsConfig:
       depth is measured on every frame. The true gains render every candidate, so this is
       the cost knob.
     coverage: how the true gains are measured (the evaluation's coverage protocol).
+    reconstruction_tau, reconstruction_points: the map's quality at the same decisions
+      (evaluation/map_tracker.py; EvaluationConfig's keys of the same names).
     """
 
     every: int
     coverage: CoverageConfig
+    reconstruction_tau: float = 0.005
+    reconstruction_points: int = 5000
 
 
 @dataclass(frozen=True)
@@ -128,6 +133,9 @@ class EvaluationConfig:
       perfect_depth training stage (refused otherwise: evaluation/learned_weights.py).
     planner: the learned planners' settings (macarons_contracts.planners.LearnedPlanners) when a
       learned policy is asked for, else None.
+    reconstruction_tau: the threshold of the map's precision, recall and F-score, a fraction of the
+      box diagonal (1 % and 2 % are reported beside it); reconstruction_points: the most points of
+      a trajectory's S_t measured against the true surface (evaluation/map_tracker.py).
     """
 
     coverage: CoverageConfig
@@ -145,6 +153,8 @@ class EvaluationConfig:
     shipped_weights: str | None = None
     weights_used: WeightsChoice | None = None
     allow_perfect_depth_stages: bool = False
+    reconstruction_tau: float = 0.005
+    reconstruction_points: int = 5000
 
     @staticmethod
     def from_dict(d: Mapping[str, Any], policy: Any = None, seed: int = 0) -> "EvaluationConfig":
@@ -181,6 +191,8 @@ class EvaluationConfig:
             shipped_weights=shipped,
             diagnostics_every=d.integer("diagnostics_every", 10, minimum=0),
             allow_perfect_depth_stages=d.boolean("allow_perfect_depth_stages", False),
+            reconstruction_tau=d.number("reconstruction_tau", 0.005, low=0.0, high=1.0, low_open=True),
+            reconstruction_points=d.integer("reconstruction_points", 5000, minimum=1),
         )
 
     @staticmethod
@@ -219,7 +231,9 @@ class EvaluationConfig:
         """The learning diagnostics' settings, None when they are off."""
         if self.diagnostics_every == 0:
             return None
-        return DiagnosticsConfig(every=self.diagnostics_every, coverage=self.coverage)
+        return DiagnosticsConfig(every=self.diagnostics_every, coverage=self.coverage,
+                                 reconstruction_tau=self.reconstruction_tau,
+                                 reconstruction_points=self.reconstruction_points)
 
     def as_dict(self) -> dict:
         """JSON-ready copy, recorded in every output."""

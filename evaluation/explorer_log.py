@@ -12,6 +12,7 @@ import numpy as np
 from evaluation.config import CoverageConfig, DiagnosticsConfig
 from evaluation.coverage import CoverageLengths, CoverageTracker
 from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS, TrajectoryDiagnostics
+from evaluation.map_tracker import MapSettings
 from evaluation.metrics import auc
 from evaluation.surface_points import sample_surface_points
 from macarons_contracts.ground_truth import GroundTruthLog
@@ -20,15 +21,18 @@ from macarons_contracts.ground_truth import GroundTruthLog
 class ExplorerGroundTruth(GroundTruthLog):
     """coverage: how the coverage curve is measured (None: not logged); diagnostics: the learning
     diagnostics' settings (None: none); seed: the run's; steps: NBV steps per trajectory;
-    depth_range: the explorer's sensor range (normalised), the depth diagnostics' range."""
+    depth_range: the explorer's sensor range (normalised), the depth diagnostics' range;
+    map_capacity: the rows an explorer's S_t may hold (the map quality's sample stride; None: every
+    row is measured)."""
 
     def __init__(self, coverage: CoverageConfig | None, diagnostics: DiagnosticsConfig | None, seed: int,
-                 steps: int, depth_range: float):
+                 steps: int, depth_range: float, map_capacity: int | None = None):
         self.coverage = coverage
         self.diagnostics_config = diagnostics
         self.seed = int(seed)
         self.steps = int(steps)
         self.depth_range = float(depth_range)
+        self.map_capacity = None if map_capacity is None else int(map_capacity)
         self._scene_index: int | None = None
         self._points: dict = {}
 
@@ -52,7 +56,9 @@ class ExplorerGroundTruth(GroundTruthLog):
         tracker = CoverageTracker(points.points, scene.K,
                                   CoverageLengths.from_config(config.coverage, scene.box.diagonal),
                                   config.coverage.variant, points.outward)
-        return TrajectoryDiagnostics(scene, tracker, config.every, self.steps, depth_range=self.depth_range)
+        return TrajectoryDiagnostics(scene, tracker, config.every, self.steps, depth_range=self.depth_range,
+                                     map_settings=MapSettings(config.reconstruction_tau, config.reconstruction_points),
+                                     map_capacity=self.map_capacity)
 
     def summary(self, scene, scene_index: int, pose_indices, diagnostics: dict | None) -> dict:
         out = {}

@@ -12,7 +12,11 @@ logged coverage AUC: logged, never trained on, never an input or a decision):
   against their true gains, the ground-truth surface each candidate's pose frame would newly
   cover given the trajectory's pose frames so far (the greedy oracle's score,
   evaluation.baselines.GreedyOracle); averaged over the diagnosed decisions where it is
-  defined.
+  defined;
+* the map: the reconstruction quality of S_t against the scene's true surface
+  (evaluation/map_tracker.py: precision, recall and F-score at evaluation.reconstruction_tau, 1 % and
+  2 % of the box diagonal, accuracy, completeness, chamfer), at the diagnosed decisions (S_t as the
+  decision saw it) and at the end (summary()); the per-trajectory values are the last measurement's.
 
 Decisions are diagnosed at steps 0, every, 2 every, ... and at the last step: the true gains
 render every candidate, the one cost that matters. The explorer (training) and the
@@ -29,9 +33,17 @@ import numpy as np
 from macarons_contracts.ground_truth import TrajectoryObserver
 from evaluation.coverage import CoverageTracker
 from evaluation.learning_metrics import accuracy, auroc, depth_abs_rel, depth_delta1, depth_valid, spearman
+from evaluation.map_tracker import MapQuality, MapSettings
+from evaluation.reconstruction_quality import tau_key
+from evaluation.surface_map import SurfaceMap
 
-# The per-trajectory values, in the order of the CSV columns and report tables.
-DIAGNOSTIC_KEYS = ("depth_abs_rel", "depth_delta1", "occupancy_auroc", "occupancy_accuracy", "gain_spearman")
+# The map's per-trajectory values (at evaluation.reconstruction_tau; chamfer a fraction of the box
+# diagonal), the last measurement's.
+MAP_KEYS = ("map_precision", "map_recall", "map_fscore", "map_chamfer")
+# What the networks get right (results.md's learning diagnostics table).
+LEARNING_KEYS = ("depth_abs_rel", "depth_delta1", "occupancy_auroc", "occupancy_accuracy", "gain_spearman")
+# The per-trajectory values, in the order of the CSV columns (results.md gives the map its own table).
+DIAGNOSTIC_KEYS = LEARNING_KEYS + MAP_KEYS
 # Predicted occupancy at or above this counts as "inside" for the accuracy.
 OCCUPANCY_THRESHOLD = 0.5
 
@@ -75,7 +87,9 @@ class TrajectoryDiagnostics(TrajectoryObserver):
     gains are measured against (the caller's, or add_pose_frame feeds it); every, steps: the
     cadence (diagnosed_step); depth_range: the depth metrics count pixels whose true depth is
     within it (normalised, the sensor range; None: every hit pixel). Positions the planner
-    reports are normalised; the scene box diagonal brings them back to world units.
+    reports are normalised; the scene box diagonal brings them back to world units. map_settings:
+    the map's quality (evaluation.map_tracker.MapSettings; None: not measured); map_capacity: the
+    rows the planner's S_t may hold (the sample stride; the runner may tell it later, expect_map).
 
     Call order: frames(...) for perceived frames, add_pose_frame(frame) after each pose
     frame (when this object keeps the tracker), decision(...) after each scoring of
@@ -83,7 +97,8 @@ class TrajectoryDiagnostics(TrajectoryObserver):
     """
 
     def __init__(self, scene, tracker: CoverageTracker, every: int, steps: int,
-                 depth_range: float | None = None):
+                 depth_range: float | None = None, map_settings: MapSettings | None = None,
+                 map_capacity: int | None = None):
         if every < 1:
             raise ValueError(f"every must be >= 1, got {every}")
         self.scene = scene
@@ -95,6 +110,19 @@ class TrajectoryDiagnostics(TrajectoryObserver):
         self.depth_delta1: list[float] = []
         self.per_step: list[dict] = []
         self.seconds = 0.0
+        self.map = self.map_quality = None
+        if map_settings is not None:
+            self.map = SurfaceMap(self.scale, scene.K)
+            self.map_quality = MapQuality(scene, tracker.points, map_settings)
+            self.expect_map(map_capacity)
+        self.map_steps: list[dict] = []
+        self.map_final: dict | None = None
+
+    def expect_map(self, capacity: int | None) -> None:
+        """The rows the planner's S_t may hold (before the first measurement)."""
+        if self.map is not None:
+            self.map.capacity = None if capacity is None else int(capacity)
+            self.map_quality.expect(capacity)
 
     # ---- inputs ---------------------------------------------------------------------------------
     def frames(self, frames, perceived) -> None:
@@ -102,6 +130,8 @@ class TrajectoryDiagnostics(TrajectoryObserver):
         against what the planner perceived of them (workers.reconstruction.Perceived, same
         order); frames without a prediction (no depth source yet) are skipped."""
         began = time.perf_counter()
+        if self.map is not None:
+            self.map.add(perceived)
         for frame, seen in zip(frames, perceived, strict=True):
             if seen.depth is None:
                 continue
@@ -142,6 +172,8 @@ class TrajectoryDiagnostics(TrajectoryObserver):
             "predicted_gains": [float(g) for g in decision.gains],
             "true_gains": [int(g) for g in true_gains],
         })
+        if self.map is not None:
+            self.map_steps.append({"step": int(step), **self.map_quality.measure(self.map)})
         self.seconds += time.perf_counter() - began
 
     # ---- outputs --------------------------------------------------------------------------------
@@ -152,11 +184,46 @@ class TrajectoryDiagnostics(TrajectoryObserver):
         return {"depth_abs_rel": _mean(self.depth_abs_rel), "depth_delta1": _mean(self.depth_delta1),
                 "occupancy_auroc": _mean(s["occupancy_auroc"] for s in per_step),
                 "occupancy_accuracy": _mean(s["occupancy_accuracy"] for s in per_step),
-                "gain_spearman": _mean(s["gain_spearman"] for s in per_step)}
+                "gain_spearman": _mean(s["gain_spearman"] for s in per_step), **self._map_values()}
+
+    def _map_values(self) -> dict:
+        """MAP_KEYS of the last measurement of the map (None before one, or when it is off)."""
+        latest = self.map_final or (self.map_steps[-1] if self.map_steps else None)
+        if latest is None:
+            return dict.fromkeys(MAP_KEYS)
+        key = tau_key(self.map_quality.taus[0])
+        return {"map_precision": latest["precision"][key], "map_recall": latest["recall"][key],
+                "map_fscore": latest["fscore"][key], "map_chamfer": latest["chamfer"]}
+
+    def finish_map(self) -> dict | None:
+        """The map's final measurement (S_t with every frame shown; the last decision's when
+        nothing came since), made once; None when the map is off."""
+        if self.map is None:
+            return None
+        if self.map_final is None:
+            began = time.perf_counter()
+            last = self.map_steps[-1] if self.map_steps else None
+            if last is not None and last["points"] == self.map.count:
+                self.map_final = dict(last)
+            else:
+                self.map_final = {"step": None, **self.map_quality.measure(self.map)}
+            self.seconds += time.perf_counter() - began
+        return self.map_final
 
     def summary(self) -> dict:
         """values() plus what they were averaged over: frames with depth, the diagnosed
         decisions one by one (predicted and true gains included), the cadence, the seconds
-        spent measuring."""
+        spent measuring; the map's measurements ("reconstruction": settings, per diagnosed step, final)."""
+        reconstruction = None
+        if self.map is not None:
+            final = self.finish_map()
+            quality = self.map_quality
+            reconstruction = {
+                "taus": list(quality.taus), "sample_stride": quality.stride,
+                "sample_points": quality.settings.sample_points,
+                "precision_against": "every face of the scene, the ground included",
+                "recall_of": "the coverage's ground-truth points (ground excluded)",
+                "steps": list(self.map_steps), "final": final}
         return {**self.values(), "depth_frames": len(self.depth_abs_rel), "every": self.every,
-                "decisions": list(self.per_step), "seconds": self.seconds}
+                "decisions": list(self.per_step), "seconds": self.seconds,
+                **({} if reconstruction is None else {"reconstruction": reconstruction})}

@@ -18,7 +18,8 @@ import numpy as np
 from evaluation.config import EvaluationConfig
 from evaluation.coverage import CoverageLengths
 from evaluation.learned_weights import weights_record
-from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
+from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS, LEARNING_KEYS
+from evaluation.map_reports import reconstruction_markdown, reconstruction_summary
 from evaluation.metrics import mean_std
 from evaluation.runner import Trajectory
 from evaluation.trajectory_file import TRAJECTORY_FORMAT, TrajectoryFileError
@@ -270,16 +271,16 @@ def learned_lines(learned: dict, gains: dict, unrecorded_weights: int = 0) -> st
 
 def diagnostics_table(summary: dict, policies: Sequence[str]) -> str:
     """The learned planners' learning diagnostics averaged over scenes (rows: policies);
-    empty when no policy was diagnosed."""
+    empty when no policy was diagnosed. The map's keys have their own table (evaluation/map_reports.py)."""
     rows = [(policy, summary["average"][policy]["diagnostics"]) for policy in policies
             if "diagnostics" in summary["average"].get(policy, {})]
     if not rows:
         return ""
-    lines = ["| policy | " + " | ".join(DIAGNOSTIC_KEYS) + " |",
-             "| --- | " + " | ".join("---" for _ in DIAGNOSTIC_KEYS) + " |"]
+    lines = ["| policy | " + " | ".join(LEARNING_KEYS) + " |",
+             "| --- | " + " | ".join("---" for _ in LEARNING_KEYS) + " |"]
     for policy, values in rows:
         lines.append(f"| {policy} | " + " | ".join("-" if values[key] is None else f"{values[key]:.3f}"
-                                                  for key in DIAGNOSTIC_KEYS) + " |")
+                                                  for key in LEARNING_KEYS) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -372,7 +373,8 @@ def results_line(trajectory: Trajectory) -> dict:
             "auc": trajectory.auc, "final_coverage": float(trajectory.coverage[-1]),
             "seconds": trajectory.seconds}
     if trajectory.diagnostics is not None:
-        line.update({key: trajectory.diagnostics[key] for key in DIAGNOSTIC_KEYS})
+        # .get: files written before a diagnostic existed lack its key.
+        line.update({key: trajectory.diagnostics.get(key) for key in DIAGNOSTIC_KEYS})
     line["file"] = f"trajectories/{trajectory_filename(trajectory)}"
     return line
 
@@ -397,6 +399,8 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
                "scene_identities": {name: identity.as_record() for name, identity in (scene_identities or {}).items()},
                **({} if resumed is None else {"resumed": resumed}),
                "trajectories": [results_line(t) for t in trajectories]}
+    # The learned planners' maps against the true surface (evaluation/map_reports.py).
+    results["reconstruction"] = reconstruction_summary(trajectories, config.policies, config.reconstruction_tau)
     unrecorded = len((resumed or {}).get("without_weights_record", ()))
     results_path = run_dir / "results.json"
     _write_json(results_path, results)
@@ -411,6 +415,7 @@ def write_reports(run_dir: Path, trajectories: Sequence[Trajectory], config: Eva
                   f"Means over starts, then scenes; occupancy and gains every "
                   f"{config.diagnostics_every} steps and at the last (docs/evaluation.md).\n\n"
                   + diagnostics)
+    table += reconstruction_markdown(results["reconstruction"], config.policies)
     seen = split_table(split, config.policies)
     if seen:
         follow = (f"the baselines follow the split of `{split['headline']}`" if split["headline"]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
@@ -13,7 +13,9 @@ from evaluation.baselines import make_policy
 from evaluation.config import LEARNED_POLICIES, EvaluationConfig
 from evaluation.coverage import CoverageLengths, CoverageTracker
 from evaluation.learning_diagnostics import TrajectoryDiagnostics, decision_candidates
+from evaluation.map_tracker import MapSettings
 from evaluation.metrics import auc
+from evaluation.surface_map import SurfaceMap
 from evaluation.surface_points import SurfacePoints, sample_surface_points
 from macarons_contracts.policy import Observation, Policy
 from scenes.types import Frame
@@ -32,6 +34,8 @@ class Trajectory:
     diagnostics: the learned planners' learning diagnostics from ground truth
       (evaluation.learning_diagnostics.TrajectoryDiagnostics.summary()), None for the
       other policies or with evaluation.diagnostics_every = 0.
+    surface_map: a learned planner's final S_t with its colours (evaluation.surface_map.SurfaceMap)
+      when run_trajectory was asked to keep it, else None.
     """
 
     scene_name: str
@@ -47,6 +51,7 @@ class Trajectory:
     auc: float
     seconds: float
     diagnostics: dict | None = None
+    surface_map: SurfaceMap | None = field(default=None, compare=False, repr=False)
 
 
 def trajectory_seed(base_seed: int, scene_number: int, start_number: int) -> int:
@@ -72,7 +77,7 @@ def _without_depth(frame: Frame) -> Frame:
 
 def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int,
                    config: EvaluationConfig, seed: int, start_number: int = 0,
-                   on_step: Callable[[], None] | None = None) -> Trajectory:
+                   on_step: Callable[[], None] | None = None, keep_map: bool = False) -> Trajectory:
     """Fly ``config.steps`` NBV steps from ``start_pose`` and record coverage.
 
     Candidates are ``scene.neighbours(pose)``; the flight to the chosen one is
@@ -82,7 +87,9 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
 
     A learned planner's decisions are diagnosed from ground truth after it has chosen
     (its depth on the frames it was shown, its occupancy, its gains against the true gains
-    measured by this trajectory's tracker); the diagnostics' seconds count in `seconds`.
+    measured by this trajectory's tracker, and the map S_t it rebuilt against the true surface);
+    the diagnostics' seconds count in `seconds`. keep_map: a learned planner's trajectory keeps its
+    final S_t, coloured, as `surface_map`.
     """
     began = time.perf_counter()
     lengths = CoverageLengths.from_config(config.coverage, scene.box.diagonal)
@@ -92,8 +99,13 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
     diagnostics = None
     if policy.name in LEARNED_POLICIES and config.diagnostics_every > 0:
         diagnostics = TrajectoryDiagnostics(scene, tracker, config.diagnostics_every, config.steps,
-                                            depth_range=config.coverage.sensor_range)
-    flying = _Flying(scene, policy, tracker, diagnostics, config)
+                                            depth_range=config.coverage.sensor_range,
+                                            map_settings=MapSettings(config.reconstruction_tau,
+                                                                     config.reconstruction_points))
+    surface_map = None
+    if policy.name in LEARNED_POLICIES and keep_map:
+        surface_map = diagnostics.map if diagnostics is not None else SurfaceMap(scene.box.diagonal, scene.K)
+    flying = _Flying(scene, policy, tracker, diagnostics, config, surface_map)
     pose = int(start_pose)
     frame = scene.render_pose(pose)
     flying.add(frame.world_T_cam, True, 0)
@@ -115,17 +127,21 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
         frame_world_T_cam=np.asarray(flying.world_T_cam), frame_is_pose=np.asarray(flying.is_pose),
         frame_step=np.asarray(flying.frame_step), pose_indices=np.asarray(visited, dtype=np.int64),
         coverage=curve, auc=auc(curve), seconds=time.perf_counter() - began,
-        diagnostics=None if diagnostics is None else diagnostics.summary())
+        diagnostics=None if diagnostics is None else diagnostics.summary(), surface_map=surface_map)
 
 
 class _Flying:
     """One trajectory's decisions and flights (run_trajectory), and every frame flown:
-    world_T_cam, is_pose and frame_step per frame, in flight order."""
+    world_T_cam, is_pose and frame_step per frame, in flight order; surface_map: the learned
+    planner's S_t as it is rebuilt (the diagnostics' own, or one kept alone)."""
 
     def __init__(self, scene, policy: Policy, tracker: CoverageTracker,
-                 diagnostics: TrajectoryDiagnostics | None, config: EvaluationConfig):
+                 diagnostics: TrajectoryDiagnostics | None, config: EvaluationConfig,
+                 surface_map: SurfaceMap | None = None):
         self.scene, self.policy, self.tracker = scene, policy, tracker
         self.diagnostics, self.config = diagnostics, config
+        self.surface_map = surface_map
+        self.decisions = 0
         self.grants_truth = policy.uses_ground_truth
         self.world_T_cam, self.is_pose, self.frame_step = [], [], []
 
@@ -155,10 +171,25 @@ class _Flying:
         if target not in candidates:
             raise RuntimeError(f"policy {policy.name!r} chose pose {target}, "
                                f"not one of the candidates {candidates.tolist()}")
-        if self.diagnostics is not None:
-            _diagnose(self.diagnostics, policy.reconstruction.last_decision, recent, candidates,
-                      observation, step - 1)
+        if self.diagnostics is not None or self.surface_map is not None:
+            self._observe(recent, candidates, observation, step - 1)
         return target, scene.fly(pose, target, self.config.frames_per_step)
+
+    def _observe(self, recent: tuple, candidates: np.ndarray, observation: Observation, step: int) -> None:
+        """The learned planner decided: its diagnostics and its map see what it perceived. The
+        map's capacity is its S_t's, which the planner builds at its first decision."""
+        reconstruction = self.policy.reconstruction
+        if self.decisions == 0:
+            capacity = reconstruction.surface.capacity
+            if self.diagnostics is not None:
+                self.diagnostics.expect_map(capacity)
+            elif self.surface_map is not None:
+                self.surface_map.capacity = capacity
+        self.decisions += 1
+        if self.diagnostics is not None:
+            _diagnose(self.diagnostics, reconstruction.last_decision, recent, candidates, observation, step)
+        else:
+            self.surface_map.add(reconstruction.last_decision.perceived)
 
     def capture(self, flight: np.ndarray, target: int, step: int) -> tuple[Frame, tuple]:
         """Fly `flight` to `target`: (the pose frame, the frames the policy is shown next)."""

@@ -95,7 +95,8 @@ def plan_of(plain: dict, run_dir: Path, resumed: bool, task: str) -> SystemPlan:
                             ray_section.get("learner_threads"))
     coverage, diagnostics = _ground_truth(plain, train.boolean("log_coverage", False), task, seed)
     ground_truth = None if coverage is None and diagnostics is None else ExplorerGroundTruth(
-        coverage, diagnostics, seed, explorer.steps, explorer.sensor_range)
+        coverage, diagnostics, seed, explorer.steps, explorer.sensor_range,
+        map_capacity=surface_capacity(explorer, scenes.camera.height, scenes.camera.width))
     url = memory.url or str(run_dir / "memory.zarr")
     fault = _fault(plain.get("fault"))
     if learner_config.coverage_distant_steps and explorer.coverage_proxies != "all":
@@ -171,6 +172,12 @@ def _ground_truth(plain: dict, log_coverage: bool, task: str, seed: int):
     coverage = evaluation.coverage if evaluation is not None and log_coverage else None
     diagnostics = evaluation.diagnostics if evaluation is not None else None
     return coverage, diagnostics
+
+
+def surface_capacity(explorer, height: int, width: int) -> int:
+    """The rows an explorer's S_t may hold (workers.reconstruction.Reconstruction's own rule)."""
+    frames = explorer.initial_frames + 1 + explorer.steps * explorer.frames_per_step
+    return explorer.surface_capacity or frames * int(explorer.point_fraction * height * width)
 
 
 def thread_counts(cpus: int, workers: int, frozen: bool, explorer: int | None = None,

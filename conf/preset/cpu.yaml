@@ -17,6 +17,11 @@ evaluation:
   # Learning diagnostics of the learned planner, from ground truth (logged, never trained on):
   # occupancy and coverage-gain diagnostics every this many NBV steps and at the last; 0: none.
   diagnostics_every: 10
+  # The map's quality at the same decisions (precision, recall, F-score of S_t against the true
+  # surface): threshold, a fraction of the box diagonal (1 % and 2 % are reported beside it), and
+  # the most points of a trajectory's S_t measured against the true surface (docs/evaluation.md).
+  reconstruction_tau: 0.005
+  reconstruction_points: 5000
 
 # scenes room: every render's image size and field of view (short side), and the
 # approximate pose-grid size per scene (the paper's ~10,000-pose grid).

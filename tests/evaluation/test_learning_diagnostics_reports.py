@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS
+from evaluation.learning_diagnostics import DIAGNOSTIC_KEYS, LEARNING_KEYS
 from evaluation.reports import _json_ready, diagnostics_table, results_line, summarise, write_reports
 from evaluation.runner import Trajectory
 from tests.evaluation.scenes_for_tests import small_config
@@ -44,7 +44,7 @@ def test_results_average_the_diagnostics_over_starts_then_scenes():
     assert lines[("macarons", 0, "b")]["depth_abs_rel"] == 0.6
     assert "depth_abs_rel" not in lines[("random", 0, "a")]
     table = diagnostics_table(summary, ["random", "macarons"])
-    assert table.splitlines()[0] == "| policy | " + " | ".join(DIAGNOSTIC_KEYS) + " |"
+    assert table.splitlines()[0] == "| policy | " + " | ".join(LEARNING_KEYS) + " |"
     assert table.splitlines()[2] == "| macarons | 0.450 | 0.550 | 0.600 | 0.800 | 0.300 |"
     assert len(table.splitlines()) == 3                 # no row for the baseline
 
