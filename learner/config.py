@@ -118,6 +118,10 @@ class LearnerConfig:
       networks start from instead of a fresh initialisation; None: fresh networks and the cube
       initialisation. A run that resumes from its own checkpoint ignores it. This is how the
       shipped depth network rides along a perfect-depth run, and how a run fine-tunes weights.
+    fresh_on_resume: a resume whose checkpoints/latest.pt is missing or cannot be read starts the
+      learner fresh (from initial_weights, or new networks) instead of being refused. Read by the
+      launch only, for the one session whose command sets it: a readable checkpoint is always
+      continued, and a resume without it is refused again.
     device: where the networks, optimiser states, replay tensors and the learner's generator
       live: "auto" (CUDA when torch sees a GPU in the learner's process), "cpu", "cuda" or
       "cuda:N" (models.device). Checkpoints and published weights hold CPU tensors.
@@ -137,6 +141,7 @@ class LearnerConfig:
     track: str = "rgb"
     initial_weights: str | None = None
     coverage_distant_steps: int = 0
+    fresh_on_resume: bool = False
     device: str = "auto"
 
     @classmethod
@@ -150,7 +155,7 @@ class LearnerConfig:
             replay = ReplayConfig(depth=0, occupancy=replay.occupancy, coverage=replay.coverage)
         d = Section(d, section, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
                                  "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights",
-                                 "coverage_distant_steps", "device"))
+                                 "coverage_distant_steps", "fresh_on_resume", "device"))
         initial = d.optional(text, "initial_weights", what="a path to a weights file or null")
         lr = _per_network(d.get("lr", None), "learner.lr", {"depth": 1e-4, "occupancy": 1e-4, "coverage": 1e-4},
                           number, low=0, low_open=True)
@@ -166,6 +171,7 @@ class LearnerConfig:
                    initialisation=InitialisationConfig.from_dict(d.get("initialisation", None)),
                    wait_s=d.number("wait_s", 0.05, 0, low_open=True), track=track,
                    initial_weights=initial, device=parse_device(d.get("device", "auto"), "learner.device"),
+                   fresh_on_resume=d.boolean("fresh_on_resume", False),
                    coverage_distant_steps=d.integer("coverage_distant_steps", 0, 0))
 
     @classmethod

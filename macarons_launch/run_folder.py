@@ -43,7 +43,10 @@ from macarons_launch.config import CONF, plain_config, run_dir_of
 CHANGEABLE_ON_RESUME = ("workers", "budget", "ray", "train", "fault")
 # ... and where the networks run (a run may move to a GPU and back): the same computation.
 CHANGEABLE_DEVICES = ("learner.device", "explorer.device")
-TRAINING_CHANGEABLE = CHANGEABLE_ON_RESUME + CHANGEABLE_DEVICES
+# ... and whether a resume whose learner checkpoint is missing or unreadable may start the
+# learner fresh: the command's say for its own session (training.fresh_start).
+CHANGEABLE_START = ("learner.fresh_on_resume",)
+TRAINING_CHANGEABLE = CHANGEABLE_ON_RESUME + CHANGEABLE_DEVICES + CHANGEABLE_START
 CHANGEABLE = ", ".join(TRAINING_CHANGEABLE)
 # What a resume of an evaluation may change: how many of the seeded starts (the first N), which
 # policies, how many Ray actors fly, the progress bar; the rest decides what a trajectory is.

@@ -11,7 +11,9 @@ workers/service.py.
 
 from __future__ import annotations
 
+import os
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -42,9 +44,22 @@ def replay_task(cfg, overrides: list[str] | None = None) -> dict:
     return _run(plan, plain, "replay", overrides)
 
 
-def _checks(plan: SystemPlan, task: str) -> tuple[dict | None, Path, bool]:
-    """Everything that can refuse the run, read-only, under the run folder's lock: (learner
-    checkpoint state or None, its path, whether the trajectories budget is already spent)."""
+@dataclass(frozen=True)
+class Checked:
+    """What _checks found. state: the learner checkpoint's (None: none to continue); checkpoint:
+    its path; spent: the trajectories budget is spent already (nothing to run); fresh: the
+    console line of a resume whose learner starts fresh (fresh_start), None otherwise;
+    set_aside: the unreadable checkpoint that a fresh start moves out of the way."""
+
+    state: dict | None
+    checkpoint: Path
+    spent: bool
+    fresh: str | None = None
+    set_aside: bool = False
+
+
+def _checks(plan: SystemPlan, task: str) -> Checked:
+    """Everything that can refuse the run, read-only, under the run folder's lock."""
     from memory_store.errors import MemoryStoreError
 
     try:
@@ -54,16 +69,16 @@ def _checks(plan: SystemPlan, task: str) -> tuple[dict | None, Path, bool]:
     from learner.checkpoint import LATEST
 
     checkpoint = plan.run_dir / "checkpoints" / LATEST
-    state = None
+    state, unreadable = None, None
     if checkpoint.exists():
         from learner.checkpoint import CheckpointError, load_checkpoint
 
         try:
             state = load_checkpoint(checkpoint)
         except CheckpointError as error:
-            raise ConfigError("resume", f"the run's learner checkpoint cannot be continued: {error}") from error
+            unreadable = str(error)
         # Checkpoints written before tracks existed were all RGB-only.
-        if state.get("track", "rgb") != plan.track:
+        if state is not None and state.get("track", "rgb") != plan.track:
             raise ConfigError("track", f"the learner checkpoint {checkpoint} was trained in track "
                                        f"{state.get('track', 'rgb')!r}, this run's track is {plan.track!r}: "
                                        f"a run keeps its track (use another run_dir)")
@@ -71,11 +86,47 @@ def _checks(plan: SystemPlan, task: str) -> tuple[dict | None, Path, bool]:
     if task == "train" and plan.budget.trajectories is not None:
         finished = finished_trajectories(plan.run_dir)
         spent = not any(remaining_trajectories(plan.budget.trajectories, plan.workers, finished).values())
+    fresh = None
+    if plan.resumed and state is None and not spent:
+        fresh = fresh_start(plan, checkpoint, unreadable)
+    elif unreadable is not None:
+        raise ConfigError("resume", f"the run's learner checkpoint cannot be continued: {unreadable}")
     if task == "train" and not spent:
         from macarons_launch.scene_checks import check_scenes
 
         check_scenes(plan.explorer.scenes)
-    return state, checkpoint, spent
+    return Checked(state, checkpoint, spent, fresh, set_aside=unreadable is not None)
+
+
+FRESH_KEY = "learner.fresh_on_resume"
+
+
+def fresh_start(plan: SystemPlan, checkpoint: Path, unreadable: str | None) -> str:
+    """A resume whose checkpoint is missing (unreadable None) or cannot be read (unreadable: why)
+    would lose the run's learner (its weights, optimisers, update counts): refused (ConfigError,
+    naming the file), unless the run starts its learner from learner.initial_weights (a missing
+    checkpoint only) or the command says learner.fresh_on_resume=true. Returns the console line
+    saying how the learner starts instead."""
+    config = plan.learner.config
+    if unreadable is None:
+        if config.initial_weights is not None:
+            return (f"learner: {checkpoint} is missing; the learner starts from learner.initial_weights "
+                    f"({config.initial_weights}), its update counts at 0")
+        if config.fresh_on_resume:
+            return (f"learner: {checkpoint} is missing; the learner starts fresh ({FRESH_KEY}=true), its update "
+                    f"counts at 0")
+        raise ConfigError("resume", f"{checkpoint} is missing: a resume continues the run's learner from it (its "
+                                    f"weights, optimisers and update counts). To start the learner fresh instead, "
+                                    f"pass {FRESH_KEY}=true")
+    if config.fresh_on_resume:
+        return (f"learner: {unreadable}; the learner starts fresh ({FRESH_KEY}=true), its update counts at 0 "
+                f"(the file is kept as {_set_aside_name(checkpoint)})")
+    raise ConfigError("resume", f"the run's learner checkpoint cannot be continued: {unreadable}. To start the "
+                                f"learner fresh instead, pass {FRESH_KEY}=true (the file is kept beside)")
+
+
+def _set_aside_name(checkpoint: Path) -> Path:
+    return checkpoint.with_name(f"{checkpoint.name}.unreadable")
 
 
 def _run(plan: SystemPlan, plain: dict, task: str, overrides: list[str] | None = None) -> dict:
@@ -89,13 +140,20 @@ def _run(plan: SystemPlan, plain: dict, task: str, overrides: list[str] | None =
     try:
         for line in claim.accept():
             print(line, flush=True)
-        return _accepted(plan, plain, task, overrides, *checked)
+        return _accepted(plan, plain, task, overrides, checked)
     finally:
         claim.release()
 
 
-def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, state, checkpoint: Path, spent: bool) -> dict:
+def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, checked: Checked) -> dict:
     from memory_store.errors import MemoryStoreError
+
+    state, checkpoint, spent = checked.state, checked.checkpoint, checked.spent
+    if checked.set_aside:
+        # Kept for whoever wants to look at it; the learner then finds no checkpoint and starts fresh.
+        os.replace(checkpoint, _set_aside_name(checkpoint))
+    if checked.fresh:
+        print(checked.fresh, flush=True)
 
     write_atomic(plan.run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(plain)))
     if overrides is not None and not plan.resumed and not (plan.run_dir / OVERRIDES).exists():
@@ -118,6 +176,8 @@ def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, state, checkp
                    "trajectories": trajectory_rows(plan.run_dir)}
     else:
         summary = _supervised(plan, task)
+    if checked.fresh:
+        summary["fresh_learner"] = checked.fresh
     summary = write_summary(summary, plan, inserted_before, _inserted(store))
     print(summary_lines(summary, plan))
     return summary
