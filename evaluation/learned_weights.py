@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from macarons_config.errors import ConfigError
+from macarons_config.paths import portable_path
 from macarons_contracts.training_record import TrainingRecordError, TrainingStage, stages_of
 from scenes.identity import file_sha256
 
@@ -148,7 +149,7 @@ def weights_record(name: str, config) -> dict | None:
     # A config built without from_cfg (tests, tools): the file the planner loads, if any.
     path = config.planner.weights if config.planner is not None else config.weights
     exists = path is not None and Path(path).is_file()
-    return {"path": None if path is None else str(path), "sha256": file_sha256(path) if exists else None}
+    return {"path": None if path is None else portable_path(path), "sha256": file_sha256(path) if exists else None}
 
 
 def learned_policies(config) -> dict:
@@ -163,7 +164,7 @@ def learned_policies(config) -> dict:
             # A config built with from_dict (tests, tools) has no checked file: say so.
             path, origin, metadata = ((choice.path, choice.origin, choice.metadata) if choice is not None
                                       else (config.weights, "not checked (config built without from_cfg)", None))
-            out[name] = {"trained": True, "weights": path, "origin": origin,
+            out[name] = {"trained": True, "weights": None if path is None else portable_path(path), "origin": origin,
                          "trained_by": describe(metadata), "metadata": metadata, "control": CONTROLS[name]}
         elif name in UNTRAINED_POLICIES:
             out[name] = {"trained": False, "weights": None, "origin": f"fresh (seed {config.seed})",
@@ -189,8 +190,8 @@ def perfect_depth_note(name: str, choice: WeightsChoice | None) -> str | None:
     if not found:
         return None
     said = "; ".join(f"stage {number} ({stage.describe()})" for number, stage in found)
-    return (f"evaluation.allow_perfect_depth_stages=true: {choice.path} has perfect_depth stages, so this "
-            f"`macarons` is not the RGB-only policy: {said}")
+    return (f"evaluation.allow_perfect_depth_stages=true: {portable_path(choice.path)} has perfect_depth stages, "
+            f"so this `macarons` is not the RGB-only policy: {said}")
 
 
 def announcements(config) -> list[str]:

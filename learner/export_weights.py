@@ -16,6 +16,7 @@ configured networks, as task=evaluate will.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from dataclasses import asdict
 from datetime import datetime, timezone
@@ -24,6 +25,7 @@ from pathlib import Path
 import yaml
 
 from macarons_config.errors import ConfigError
+from macarons_config.paths import portable_path
 from learner.checkpoint import CheckpointError, load_checkpoint
 from learner.training_stages import StagesError, checkpoint_stages
 from models.weights_file import (MAX_BYTES, NAMES, WeightsFileError, fit_problems, half_parameters,
@@ -52,6 +54,35 @@ def run_config(checkpoint: Path, given: str | Path | None) -> tuple[Path, dict]:
     if not isinstance(plain, dict):
         raise ExportError(f"{path}: a run config is a mapping, got {type(plain).__name__}")
     return path, plain
+
+
+def portable_values(value):
+    """A config subtree with every string that names a path inside the repository made relative
+    to it (macarons_config.paths); other values unchanged."""
+    if isinstance(value, dict):
+        return {k: portable_values(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [portable_values(v) for v in value]
+    if isinstance(value, str) and value.startswith("/"):
+        return portable_path(value)
+    return value
+
+
+def run_command(run_dir: Path) -> str | None:
+    """`python launch.py <the run's overrides>` (its overrides.yaml, paths made portable), or
+    None when the folder keeps no overrides."""
+    saved = run_dir / "overrides.yaml"
+    if not saved.is_file():
+        return None
+    try:
+        overrides = yaml.safe_load(saved.read_text()) or []
+    except (OSError, yaml.YAMLError):
+        return None
+    portable = []
+    for line in overrides:
+        key, sep, value = str(line).partition("=")
+        portable.append(f"{key}{sep}{portable_values(value) if sep else ''}" if sep else key)
+    return shlex.join(["python", "launch.py", *portable])
 
 
 def export(checkpoint: str | Path, output: str | Path, config_path: str | Path | None = None,
@@ -100,16 +131,21 @@ def export(checkpoint: str | Path, output: str | Path, config_path: str | Path |
         "preset": preset,
         "models": asdict(models),
         "track": track,
+        # No absolute path: a file that ships names no folder of the machine it was made on
+        # (tests/system/test_no_machine_paths.py). The run is named by its folder's name, its
+        # command by its overrides, the file it started from by its name and sha256.
         "trained": {
-            "checkpoint": str(checkpoint.resolve()),
-            "run_config": str(config_file.resolve()),
+            "run_id": config_file.resolve().parent.name,
+            "checkpoint": checkpoint.name,
+            "command": run_command(config_file.resolve().parent),
             "updates": {k: int(v) for k, v in state["updates"].items()},
             "version": int(state["version"]),
             "initialised": bool(state["initialised"]),
             "seed": int(state["seed"]),
             # The weights file the run started from (learner.initial_weights), None: fresh.
-            "started_from": state.get("started_from"),
-            "run": {key: plain[key] for key in RUN_KEYS if key in plain},
+            "started_from": None if state.get("started_from") is None else {
+                "file": Path(state["started_from"]).name, "sha256": state.get("started_from_sha256")},
+            "run": portable_values({key: plain[key] for key in RUN_KEYS if key in plain}),
         },
         "stages": [stage.as_record() for stage in stages],
         "exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),

@@ -23,6 +23,7 @@ from typing import Any, Mapping
 
 import torch
 
+from macarons_config.paths import portable_path
 from macarons_config.safe_files import make_folder, write_atomic
 from models.config import NETWORK_NAMES
 
@@ -178,8 +179,14 @@ def describe(metadata: Mapping[str, Any] | None) -> str:
     parts = [f"preset {metadata.get('preset')!r}", f"track {metadata.get('track', 'rgb')!r}"]
     if isinstance(updates, dict):
         parts.append("updates " + ", ".join(f"{k} {v}" for k, v in updates.items()))
+    if trained.get("run_id"):
+        parts.append(f"run {trained['run_id']}")
     if trained.get("checkpoint"):
-        parts.append(f"from {trained['checkpoint']}")
-    if trained.get("started_from"):
-        parts.append(f"started from {trained['started_from']}")
+        parts.append(f"from {portable_path(trained['checkpoint'])}")
+    started = trained.get("started_from")
+    if isinstance(started, dict):
+        parts.append(f"started from {started.get('file')} (sha256 {str(started.get('sha256'))[:12]})")
+    elif started:
+        parts.append(f"started from {portable_path(started)}")
+    parts = [part for part in parts if part]
     return "; ".join(parts)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from macarons_config.paths import portable_path
 from scenes.camera import intrinsics
 from scenes.config import CameraConfig, SceneConfig, ScenesConfig
 from scenes.ground import with_ground
@@ -88,7 +89,7 @@ class Scene:
         grid = self.pose_grid
         return {
             "name": self.name,
-            "source": self.mesh.source,
+            "source": portable_path(self.mesh.source),
             "up_axis": self.mesh.up_axis,
             "file_T_world": self.mesh.file_T_world.tolist(),
             "box": {"minimum": self.box.minimum.tolist(), "maximum": self.box.maximum.tolist()},

@@ -51,6 +51,9 @@ def test_fp16_round_trip_loads_with_weights_only(tiny_run, tmp_path):
     assert raw["format"] == FORMAT and set(raw) == {"format", "metadata", "models"}
     meta = raw["metadata"]
     assert meta["preset"] == "tiny" and meta["track"] == "rgb"
+    # Nothing names a folder of this machine: the run by its folder's name, the checkpoint by its own.
+    assert str(checkpoint.parent.parent) not in repr(meta) and str(tmp_path) not in repr(meta)
+    assert meta["trained"]["run_id"] == checkpoint.parent.parent.name and meta["trained"]["checkpoint"] == "latest.pt"
     assert meta["trained"]["updates"] == {"depth": 7, "occupancy": 5, "coverage": 4}
     assert meta["models"]["depth"]["num_planes"] == models.depth.num_planes
     loaded = Networks.load(output, models, "tiny")
