@@ -12,9 +12,9 @@ from macarons_launch.recipe import Stage, recipe_stages, run_recipe
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _documented_commands() -> list[list[str]]:
+def _documented_commands(heading: str = "### How the shipped weights were trained") -> list[list[str]]:
     text = (ROOT / "docs" / "system.md").read_text()
-    section = text.split("### How the shipped weights were trained", 1)[1].split("\n## ", 1)[0]
+    section = text.split(heading, 1)[1].split("\n## ", 1)[0]
     commands = []
     for block in re.findall(r"```\n(.*?)```", section, flags=re.S):
         for command in block.replace("\\\n", " ").splitlines():
@@ -29,6 +29,17 @@ def test_the_recipe_runs_the_documented_commands():
     seeded = recipe_stages(Path("runs"), Path("weights/macarons-cpu.pt"), seed=3, depth_seed=4)
     assert [s.arguments.count("seed=3") for s in seeded] == [0, 0, 0, 1, 0]
     assert [s.arguments.count("seed=4") for s in seeded] == [1, 1, 0, 0, 0]
+
+
+def test_the_seen_rgb_recipe_runs_the_documented_commands_all_on_the_rgb_track():
+    stages = recipe_stages(Path("runs/seen-rgb"), Path("weights/macarons-cpu.pt"), protocol="seen-rgb")
+    commands = [shlex.split(stage.command()) for stage in stages]
+    assert commands == _documented_commands("## The paper's protocol")
+    launches = [c for c in commands if c[1] == "launch.py"]
+    assert not any(a.startswith("track=perfect") for c in launches for a in c)
+    assert "scene=monuments_seen" in launches[0] and "scene=procedural_and_monuments_seen" in launches[2]
+    twin = recipe_stages(Path("runs/x"), Path("w.pt"), protocol="seen-perfect-depth")
+    assert "track=perfect_depth" in twin[3].arguments and "scene=procedural_and_monuments_seen" in twin[3].arguments
 
 
 def _stage(tmp_path, name, code, output, run_dir=None):
