@@ -176,9 +176,17 @@ class Recorder:
 
 
 def write_summary(summary: dict, plan, inserted_before: int, inserted: int) -> dict:
-    """The run's summary completed (track, steps inserted before and after, threads, the
-    objective: mean ground-truth AUC of the last trajectory of each explorer, the mean learning
-    diagnostics) and written to <run_dir>/summary.json; returns it."""
+    """The run's summary completed (complete_summary) and written to <run_dir>/summary.json;
+    returns it."""
+    summary = complete_summary(summary, plan, inserted_before, inserted)
+    write_atomic(plan.run_dir / "summary.json", json.dumps(summary, indent=2))
+    return summary
+
+
+def complete_summary(summary: dict, plan, inserted_before: int, inserted: int) -> dict:
+    """The run's summary completed: track, steps inserted before and after, threads, the
+    objective (mean ground-truth AUC of the last trajectory of each explorer), the mean learning
+    diagnostics; returns it."""
     summary["track"] = plan.track
     summary["inserted_steps_before"] = inserted_before
     summary["explorer_threads"] = plan.explorer.threads
@@ -186,5 +194,4 @@ def write_summary(summary: dict, plan, inserted_before: int, inserted: int) -> d
     aucs = [t["auc"] for t in summary["trajectories"] if t.get("auc") is not None]
     summary["objective"] = float(sum(aucs[-plan.workers:]) / len(aucs[-plan.workers:])) if aucs else None
     summary["diagnostics"] = last_diagnostics(summary["trajectories"])
-    write_atomic(plan.run_dir / "summary.json", json.dumps(summary, indent=2))
     return summary

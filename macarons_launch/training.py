@@ -23,7 +23,8 @@ from macarons_config.safe_files import write_atomic, write_new
 from macarons_launch.display import summary_lines, track_line
 from macarons_launch.memory import open_memory
 from macarons_launch.plan import SystemPlan, plan_of
-from macarons_launch.recorder import finished_trajectories, remaining_trajectories, trajectory_rows, write_summary
+from macarons_launch.recorder import (complete_summary, finished_trajectories, remaining_trajectories,
+                                      trajectory_rows, write_summary)
 from macarons_launch.run_folder import OVERRIDES, Claim, resolved_config
 
 
@@ -148,13 +149,13 @@ def _run(plan: SystemPlan, plain: dict, task: str, overrides: list[str] | None =
 def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, checked: Checked) -> dict:
     from memory_store.errors import MemoryStoreError
 
-    state, checkpoint, spent = checked.state, checked.checkpoint, checked.spent
+    if checked.spent:
+        return _budget_already_reached(plan, plain, task, checked)
     if checked.set_aside:
         # Kept for whoever wants to look at it; the learner then finds no checkpoint and starts fresh.
-        os.replace(checkpoint, _set_aside_name(checkpoint))
+        os.replace(checked.checkpoint, _set_aside_name(checked.checkpoint))
     if checked.fresh:
         print(checked.fresh, flush=True)
-
     write_atomic(plan.run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(plain)))
     if overrides is not None and not plan.resumed and not (plan.run_dir / OVERRIDES).exists():
         # The command that made the run: a resume's overrides are read as changes to it (a
@@ -166,20 +167,40 @@ def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, checked: Chec
         raise ConfigError("memory.url", str(error)) from error
     inserted_before = _inserted(store)
     print(track_line(plan, plain), flush=True)
-    if spent:
-        # The run's budget was spent in earlier sessions: no Ray, no new trajectory.
-        finished = finished_trajectories(plan.run_dir)
-        summary = {"reason": "budget already reached", "seconds": 0.0, "task": task,
-                   "finished_trajectories": {str(k): v for k, v in sorted(finished.items())},
-                   "learner": _checkpoint_status(state, checkpoint), "explorers": {},
-                   "restarts": {"learner": 0, "explorers": {}},
-                   "trajectories": trajectory_rows(plan.run_dir)}
-    else:
-        summary = _supervised(plan, task)
+    summary = _supervised(plan, task)
     if checked.fresh:
         summary["fresh_learner"] = checked.fresh
     summary = write_summary(summary, plan, inserted_before, _inserted(store))
     print(summary_lines(summary, plan))
+    return summary
+
+
+def _budget_already_reached(plan: SystemPlan, plain: dict, task: str, checked: Checked) -> dict:
+    """The run's trajectories budget was spent in earlier sessions: no Ray, no new trajectory, and
+    nothing written. config.yaml and summary.json stay the last session's: this command's
+    changeable keys (its workers, its progress bar) are not the run's, and its summary would hold
+    less than that session's (no memory section, no explorers, no restarts, no seconds). The
+    summary is printed and returned, not saved."""
+    from memory_store.errors import MemoryStoreError
+
+    try:
+        store = open_memory(plan, task, write=False)
+    except MemoryStoreError as error:
+        raise ConfigError("memory.url", str(error)) from error
+    inserted = _inserted(store) if store is not None else 0
+    print(track_line(plan, plain), flush=True)
+    finished = finished_trajectories(plan.run_dir)
+    summary = {"reason": "budget already reached", "seconds": 0.0, "task": task,
+               "finished_trajectories": {str(k): v for k, v in sorted(finished.items())},
+               "learner": _checkpoint_status(checked.state, checked.checkpoint), "explorers": {},
+               "restarts": {"learner": 0, "explorers": {}},
+               "trajectories": trajectory_rows(plan.run_dir)}
+    summary = complete_summary(summary, plan, inserted, inserted)
+    lines = summary_lines(summary, plan).splitlines()
+    # Nothing of this session went to the run folder: say so instead of where it was written.
+    lines = [line for line in lines if not line.startswith("  written to ")]
+    print("\n".join(lines + [f"  nothing written: {plan.run_dir / 'summary.json'} is the last session's; a larger "
+                              f"budget.trajectories continues the run"]))
     return summary
 
 

@@ -108,10 +108,14 @@ def test_a_resume_may_move_the_networks_to_another_device(tmp_path):
 
     from system_config import make_run, run_command
 
+    from macarons_launch.run_folder import resolved_config
+    from system_config import compose_config
+
     run = make_run(tmp_path / "run")
     assert OmegaConf.load(run / "config.yaml").explorer.device == "auto"
-    assert run_command(f"resume={run}", "budget.trajectories=1", "explorer.device=cpu", "learner.device=cpu") == 0
-    saved = OmegaConf.load(run / "config.yaml")
-    assert saved.explorer.device == "cpu" and saved.learner.device == "cpu"
-    assert saved.explorer.steps == 3                                   # the run's own keys stay
+    line = (f"resume={run}", "budget.trajectories=1", "explorer.device=cpu", "learner.device=cpu")
+    saved, _, _ = resolved_config(compose_config(*line), list(line))
+    assert saved["explorer"]["device"] == "cpu" and saved["learner"]["device"] == "cpu"
+    assert saved["explorer"]["steps"] == 3                             # the run's own keys stay
+    assert run_command(*line) == 0                 # accepted (its budget is spent: it stops at once)
     assert run_command(f"resume={run}", "budget.trajectories=1", "explorer.steps=4") == EXIT_BAD_CONFIG

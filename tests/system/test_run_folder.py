@@ -46,15 +46,36 @@ def test_a_resume_that_changes_other_keys_is_refused_naming_them(tmp_path):
 
 
 def test_a_resume_may_change_the_documented_keys_and_repeat_the_runs_own(tmp_path):
+    from macarons_launch.run_folder import resolved_config
+
     run = make_run(tmp_path / "run")
     # preset=tiny again changes nothing: the run's own command had it, and explorer.steps=3 after it.
-    assert run_command(f"resume={run}", "preset=tiny", "budget.trajectories=1", "budget.minutes=5",
-                       "ray.num_cpus=1", "train.poll_s=0.2", "workers=1") == 0
-    summary = json.loads((run / "summary.json").read_text())
-    assert summary["reason"] == "budget already reached"
-    saved = OmegaConf.load(run / "config.yaml")
-    assert saved.budget.minutes == 5 and saved.ray.num_cpus == 1 and saved.train.poll_s == 0.2
-    assert saved.explorer.steps == 3 and saved.preset_name == "tiny"
+    line = (f"resume={run}", "preset=tiny", "budget.trajectories=1", "budget.minutes=5", "ray.num_cpus=1",
+            "train.poll_s=0.2", "workers=1")
+    plain, folder, resumed = resolved_config(compose_config(*line), list(line))
+    assert folder == run and resumed
+    assert plain["budget"]["minutes"] == 5 and plain["ray"]["num_cpus"] == 1 and plain["train"]["poll_s"] == 0.2
+    assert plain["explorer"]["steps"] == 3 and plain["preset_name"] == "tiny"
+    before = snapshot(run)
+    assert run_command(*line) == 0
+    assert snapshot(run) == before          # its budget was reached already: nothing to run, nothing written
+
+
+def test_a_resume_of_a_finished_run_writes_nothing(tmp_path, capsys):
+    """`resume=<finished run>` rewrote config.yaml with this command's changeable keys (workers
+    null, the progress bar back on) and replaced summary.json by a poorer one (no memory section,
+    explorers, restarts or seconds)."""
+    run = make_run(tmp_path / "run")
+    summary = {"reason": "budget", "seconds": 61.5, "memory": {"committed_steps": 3}, "explorers": {"0": {}},
+               "restarts": {"learner": 1, "explorers": {"0": 0}}, "trajectories": [{"trajectory": 0}]}
+    (run / "summary.json").write_text(json.dumps(summary))
+    before = snapshot(run)
+    assert OmegaConf.load(run / "config.yaml").train.progress is False
+    assert run_command(f"resume={run}") == 0
+    assert snapshot(run) == before
+    out = capsys.readouterr().out
+    assert "run finished (budget already reached)" in out and f"nothing written: {run / 'summary.json'}" in out
+    assert "written to" not in out
 
 
 def test_without_the_runs_overrides_a_group_option_is_compared_key_by_key(tmp_path, capsys):

@@ -178,14 +178,19 @@ def test_resume_continues_counters_and_memory(smoke_run):
 
 
 def test_resuming_a_finished_run_stops_at_once_with_its_summary(smoke_run, capsys):
+    from macarons_launch.training import train_task
+
     run_dir, _ = smoke_run
-    before = json.loads((run_dir / "summary.json").read_text())
+    kept = {name: (run_dir / name).read_bytes() for name in ("summary.json", "config.yaml", "run_state.json")}
+    before = json.loads(kept["summary.json"])
     state = json.loads((run_dir / "run_state.json").read_text())
     assert state["finished_trajectories"] == {"0": 2, "1": 2}
     began = time.monotonic()
-    assert run_command(*TINY_NO_BUDGET, "budget.trajectories=2", f"resume={run_dir}", "workers=2") == 0
+    line = (*TINY_NO_BUDGET, "budget.trajectories=2", f"resume={run_dir}", "workers=2")
+    after = train_task(compose_config(*line), list(line))
     assert time.monotonic() - began < 20            # no explorer, no learner was started
-    after = json.loads((run_dir / "summary.json").read_text())
+    # Nothing written: the run's summary and config stay the last session's (issue 26, item 7).
+    assert {name: (run_dir / name).read_bytes() for name in kept} == kept
     assert after["reason"] == "budget already reached"
     assert after["inserted_steps"] == after["inserted_steps_before"] == before["inserted_steps"]
     assert after["learner"]["updates"] == before["learner"]["updates"]
