@@ -29,7 +29,7 @@ LEARNED_POLICIES = ("macarons", "macarons_perfect_depth", "macarons_untrained",
 _KEYS = ("variant", "n_points", "sensor_range", "depth_tolerance", "cover_distance", "pixel_slack", "voxel_cells",
          "ray_stride", "steps", "n_starts", "frames_per_step", "progress", "write_trajectories", "weights",
          "diagnostics_every", "shipped_weights", "allow_perfect_depth_stages", "reconstruction_tau",
-         "reconstruction_points")
+         "reconstruction_points", "export")
 
 
 def parse_policies(value: Any) -> tuple[str, ...]:
@@ -136,6 +136,8 @@ class EvaluationConfig:
     reconstruction_tau: the threshold of the map's precision, recall and F-score, a fraction of the
       box diagonal (1 % and 2 % are reported beside it); reconstruction_points: the most points of
       a trajectory's S_t measured against the true surface (evaluation/map_tracker.py).
+    export: each learned trajectory's map and flight beside its file (PLY, GLB, PNG:
+      evaluation/exports.py).
     """
 
     coverage: CoverageConfig
@@ -155,6 +157,7 @@ class EvaluationConfig:
     allow_perfect_depth_stages: bool = False
     reconstruction_tau: float = 0.005
     reconstruction_points: int = 5000
+    export: bool = True
 
     @staticmethod
     def from_dict(d: Mapping[str, Any], policy: Any = None, seed: int = 0) -> "EvaluationConfig":
@@ -193,6 +196,7 @@ class EvaluationConfig:
             allow_perfect_depth_stages=d.boolean("allow_perfect_depth_stages", False),
             reconstruction_tau=d.number("reconstruction_tau", 0.005, low=0.0, high=1.0, low_open=True),
             reconstruction_points=d.integer("reconstruction_points", 5000, minimum=1),
+            export=d.boolean("export", True),
         )
 
     @staticmethod

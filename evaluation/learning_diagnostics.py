@@ -204,9 +204,9 @@ class TrajectoryDiagnostics(TrajectoryObserver):
             began = time.perf_counter()
             last = self.map_steps[-1] if self.map_steps else None
             if last is not None and last["points"] == self.map.count:
-                self.map_final = dict(last)
+                self.map_final = {**last, **self.map_quality.measure(self.map, by_depth=True)}
             else:
-                self.map_final = {"step": None, **self.map_quality.measure(self.map)}
+                self.map_final = {"step": None, **self.map_quality.measure(self.map, by_depth=True)}
             self.seconds += time.perf_counter() - began
         return self.map_final
 
@@ -223,7 +223,7 @@ class TrajectoryDiagnostics(TrajectoryObserver):
                 "sample_points": quality.settings.sample_points,
                 "precision_against": "every face of the scene, the ground included",
                 "recall_of": "the coverage's ground-truth points (ground excluded)",
-                "steps": list(self.map_steps), "final": final}
+                "steps": list(self.map_steps), "final": final, "seconds": quality.seconds}
         return {**self.values(), "depth_frames": len(self.depth_abs_rel), "every": self.every,
                 "decisions": list(self.per_step), "seconds": self.seconds,
                 **({} if reconstruction is None else {"reconstruction": reconstruction})}

@@ -17,6 +17,7 @@ the sample is a uniform one. Recall and completeness use every row of S_t.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,10 @@ class MapSettings:
     tau: float = 0.005
     sample_points: int = 5000
 
+
+# Bins of a point's z-depth in the frame it came from, fractions of the box diagonal: where a map's
+# precision is lost (the final measurement's precision_by_depth).
+DEPTH_BINS = (0.0, 0.1, 0.2, 0.4, 0.7, np.inf)
 
 # The mesh of the scene flown last (its r-tree is built on the first query): every trajectory of
 # a scene measures against the same one.
@@ -72,6 +77,8 @@ class MapQuality:
         self.stride = sample_stride(capacity, settings.sample_points)
         self.measured = 0
         self._to_surface: list[np.ndarray] = []
+        self._depth: list[np.ndarray] = []
+        self.seconds = 0.0
         self._to_cloud = np.full(len(self.truth), np.inf)
 
     def expect(self, capacity: int | None) -> None:
@@ -81,9 +88,12 @@ class MapQuality:
             raise RuntimeError("the sample stride is fixed before the first measurement")
         self.stride = sample_stride(capacity, self.settings.sample_points)
 
-    def measure(self, surface: SurfaceMap) -> dict:
+    def measure(self, surface: SurfaceMap, by_depth: bool = False) -> dict:
         """The scores of S_t as `surface` holds it now: quality()'s dict, plus `points` (rows of
-        S_t) and `sampled` (rows measured against the true surface)."""
+        S_t) and `sampled` (rows measured against the true surface); by_depth: also
+        `precision_by_depth`, the sampled rows' precision at tau by their depth in their frame
+        (DEPTH_BINS: each bin's `depth` [low, high), `sampled`, `precision`, None when empty)."""
+        began = time.perf_counter()
         count = surface.count
         if count > self.measured:
             new = surface.points[self.measured:count].astype(np.float64) * self.scale
@@ -91,8 +101,18 @@ class MapQuality:
             sampled = new[first::self.stride]
             if len(sampled):
                 self._to_surface.append(distances_to_surface(sampled, scene_surface_mesh(self.scene)) / self.scale)
+                self._depth.append(surface.depth[self.measured:count][first::self.stride])
             self._to_cloud = np.minimum(self._to_cloud, distances_to_cloud(self.truth, new) / self.scale)
             self.measured = count
         to_surface = np.concatenate(self._to_surface) if self._to_surface else np.zeros(0)
-        return {"points": int(count), "sampled": int(len(to_surface)),
-                **quality(to_surface, self._to_cloud, self.taus)}
+        out = {"points": int(count), "sampled": int(len(to_surface)), **quality(to_surface, self._to_cloud, self.taus)}
+        if by_depth:
+            depth = np.concatenate(self._depth) if self._depth else np.zeros(0)
+            bins = []
+            for low, high in zip(DEPTH_BINS[:-1], DEPTH_BINS[1:]):
+                inside = (depth >= low) & (depth < high)
+                bins.append({"depth": [low, None if np.isinf(high) else high], "sampled": int(inside.sum()),
+                             "precision": float(np.mean(to_surface[inside] <= self.taus[0])) if inside.any() else None})
+            out["precision_by_depth"] = bins
+        self.seconds += time.perf_counter() - began
+        return out

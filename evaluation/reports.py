@@ -120,6 +120,7 @@ def trajectory_record(trajectory: Trajectory, scene, config: EvaluationConfig,
         "auc": trajectory.auc,
         "seconds": trajectory.seconds,
         **({} if trajectory.diagnostics is None else {"diagnostics": trajectory.diagnostics}),
+        **({} if trajectory.exports is None else {"exports": trajectory.exports}),
         **({} if weights is None else {"weights": weights}),
     }
 
@@ -142,7 +143,7 @@ def trajectory_from_record(record: dict, source: str = "trajectory record") -> T
             pose_indices=np.asarray(record["pose_indices"], dtype=np.int64),
             coverage=np.asarray(record["coverage"], dtype=np.float64),
             auc=float(record["auc"]), seconds=float(record["seconds"]),
-            diagnostics=record.get("diagnostics"))
+            diagnostics=record.get("diagnostics"), exports=record.get("exports"))
     except (KeyError, TypeError, ValueError) as error:
         raise TrajectoryFileError(f"{source}: incomplete trajectory record ({type(error).__name__}: "
                                   f"{error})") from error

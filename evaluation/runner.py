@@ -35,7 +35,8 @@ class Trajectory:
       (evaluation.learning_diagnostics.TrajectoryDiagnostics.summary()), None for the
       other policies or with evaluation.diagnostics_every = 0.
     surface_map: a learned planner's final S_t with its colours (evaluation.surface_map.SurfaceMap)
-      when run_trajectory was asked to keep it, else None.
+      when run_trajectory was asked to keep it (the exports read it), else None;
+    exports: the files evaluation.exports wrote of it (names, bytes, seconds), else None.
     """
 
     scene_name: str
@@ -52,6 +53,7 @@ class Trajectory:
     seconds: float
     diagnostics: dict | None = None
     surface_map: SurfaceMap | None = field(default=None, compare=False, repr=False)
+    exports: dict | None = None
 
 
 def trajectory_seed(base_seed: int, scene_number: int, start_number: int) -> int:
@@ -89,7 +91,7 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
     (its depth on the frames it was shown, its occupancy, its gains against the true gains
     measured by this trajectory's tracker, and the map S_t it rebuilt against the true surface);
     the diagnostics' seconds count in `seconds`. keep_map: a learned planner's trajectory keeps its
-    final S_t, coloured, as `surface_map`.
+    final S_t, coloured, as `surface_map` (what evaluation.exports writes).
     """
     began = time.perf_counter()
     lengths = CoverageLengths.from_config(config.coverage, scene.box.diagonal)
@@ -133,7 +135,7 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
 class _Flying:
     """One trajectory's decisions and flights (run_trajectory), and every frame flown:
     world_T_cam, is_pose and frame_step per frame, in flight order; surface_map: the learned
-    planner's S_t as it is rebuilt (the diagnostics' own, or one kept alone)."""
+    planner's S_t as it is rebuilt (the diagnostics' own, or one kept for the exports alone)."""
 
     def __init__(self, scene, policy: Policy, tracker: CoverageTracker,
                  diagnostics: TrajectoryDiagnostics | None, config: EvaluationConfig,

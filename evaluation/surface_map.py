@@ -31,6 +31,12 @@ def pixel_colours(points: np.ndarray, world_T_cam: np.ndarray, K: np.ndarray, rg
     return np.asarray(rgb, dtype=np.uint8)[rows, cols, :3]
 
 
+def _z_depth(points: np.ndarray, world_T_cam: np.ndarray) -> np.ndarray:
+    """(M,) float32 z-depth of points (M, 3) in the camera world_T_cam (4, 4), same units."""
+    pose = np.asarray(world_T_cam, dtype=np.float64)
+    return ((np.asarray(points, dtype=np.float64) - pose[:3, 3]) @ pose[:3, 2]).astype(np.float32)
+
+
 class SurfaceMap:
     """One trajectory's S_t, rebuilt from what the planner perceived.
 
@@ -39,7 +45,8 @@ class SurfaceMap:
     `capacity` points and drops the rest; None: no limit).
 
     points (count, 3) float32 normalised, colours (count, 3) uint8, frame (count,) int32: the
-    number of the perceived frame each row came from, counted from 0 in the order shown.
+    number of the perceived frame each row came from, counted from 0 in the order shown; depth
+    (count,) float32: each row's z-depth in that frame, normalised.
     """
 
     def __init__(self, scale: float, K: np.ndarray, capacity: int | None = None):
@@ -49,6 +56,7 @@ class SurfaceMap:
         self._points: list[np.ndarray] = []
         self._colours: list[np.ndarray] = []
         self._frames: list[np.ndarray] = []
+        self._depths: list[np.ndarray] = []
         self.count = 0
         self.frames_seen = 0
 
@@ -62,6 +70,7 @@ class SurfaceMap:
                 self._points.append(points)
                 self._colours.append(pixel_colours(points, item.world_T_cam, self.K, item.rgb))
                 self._frames.append(np.full(len(points), self.frames_seen, dtype=np.int32))
+                self._depths.append(_z_depth(points, item.world_T_cam))
                 self.count += len(points)
             self.frames_seen += 1
 
@@ -79,6 +88,11 @@ class SurfaceMap:
     def colours(self) -> np.ndarray:
         """(count, 3) uint8 colours of the rows."""
         return self._joined(self._colours, (0, 3), np.uint8)
+
+    @property
+    def depth(self) -> np.ndarray:
+        """(count,) float32 z-depth of each row in its frame, normalised."""
+        return self._joined(self._depths, (0,), np.float32)
 
     @property
     def frame(self) -> np.ndarray:

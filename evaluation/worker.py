@@ -12,12 +12,12 @@ choices, the same.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, is_dataclass
+from dataclasses import asdict, dataclass, is_dataclass, replace
 from pathlib import Path
 
 import torch
 
-from evaluation.config import EvaluationConfig
+from evaluation.config import LEARNED_POLICIES, EvaluationConfig
 from evaluation.runner import Trajectory, ground_truth_points, run_trajectory, start_poses, trajectory_seed
 
 TORCH_THREADS = 1
@@ -88,14 +88,24 @@ class EvaluationWorker:
         return self._scenes[number]
 
     def run(self, item: EvaluationItem, on_step=None) -> ItemResult:
+        """Fly the item, write its exports (a learned policy's, with evaluation.export) and its
+        trajectory file; the map the exports read stays here (the result carries no S_t)."""
         from evaluation.baselines import make_policy
-        from evaluation.reports import write_trajectory
+        from evaluation.reports import trajectory_filename, write_trajectory
 
         scene, points, record = self.scene(item.scene_number)
         start = int(start_poses(scene, self.config.n_starts)[item.start_number])
         seed = trajectory_seed(self.config.seed, item.scene_number, item.start_number)
+        writes = self.folder is not None and self.config.write_trajectories
+        export = writes and self.config.export and item.policy in LEARNED_POLICIES
         trajectory = run_trajectory(scene, make_policy(item.policy, self.config), points, start, self.config,
-                                    seed, item.start_number, on_step=on_step)
-        if self.folder is not None and self.config.write_trajectories:
+                                    seed, item.start_number, on_step=on_step, keep_map=export)
+        if export:
+            from evaluation.exports import write_exports
+
+            stem = trajectory_filename(trajectory).removesuffix(".json")
+            trajectory = replace(trajectory, exports=write_exports(self.folder, stem, scene, trajectory))
+        trajectory = replace(trajectory, surface_map=None)
+        if writes:
             write_trajectory(self.folder, trajectory, scene, self.config, len(points), scene_entry=record)
         return ItemResult(item, trajectory, record)

@@ -10,6 +10,9 @@ evaluation:
   # visibility: frustum + range + depth test; backprojection: the authors' protocol.
   variant: visibility
   write_trajectories: true
+  # Each learned policy's trajectory also writes, beside its file, the final map S_t as a coloured
+  # PLY, a GLB (scene mesh, camera path, frustums, map) and an oblique-view PNG (docs/evaluation.md).
+  export: true
   # Trained learned planners (policy=macarons / macarons_perfect_depth): a weights file or a
   # learner checkpoint; null: the weights that ship with the repository, `shipped_weights`
   # (relative to the repository; the run says which it used). The untrained controls

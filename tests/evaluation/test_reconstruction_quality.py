@@ -148,6 +148,7 @@ def test_a_point_takes_the_colour_of_its_pixel():
     surface.add([SimpleNamespace(points=points / 2.0, world_T_cam=_normalised(world_T_cam, 2.0), rgb=rgb)] * 2)
     assert surface.count == 100 and np.array_equal(surface.colours, rgb.reshape(-1, 3)[:100])
     assert surface.frames_seen == 2 and np.all(surface.frame == 0)
+    np.testing.assert_allclose(surface.depth, depth.reshape(-1)[:100] / 2.0, rtol=1e-5)      # z in its frame
 
 
 def _normalised(world_T_cam, scale):

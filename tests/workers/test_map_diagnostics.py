@@ -54,8 +54,11 @@ def test_the_runner_measures_the_planners_own_map(perfect_depth):
     values = [trajectory.diagnostics[key] for key in MAP_KEYS]
     assert values == [final["precision"]["0.5%"], final["recall"]["0.5%"], final["fscore"]["0.5%"],
                       final["chamfer"]]
+    bins = final["precision_by_depth"]
+    assert sum(b["sampled"] for b in bins) == final["sampled"]
     if perfect_depth:
         assert final["precision"]["0.5%"] > 0.99           # the renderer's depth: points on the surface
+        assert all(b["precision"] > 0.99 for b in bins if b["sampled"])
     else:
         assert final["precision"]["2%"] < 0.9              # fresh networks' depth
     off = run_trajectory(scene, planner, points, int(scene.start_poses[0]),
