@@ -27,6 +27,9 @@ resume: null
 # session whose command says so only (a resume may set it, the next one is refused again).
 learner:
   fresh_on_resume: false
+  # The largest share of the learner's item reads it may refuse as damaged (a chunk missing or
+  # failing its checksum) before the run ends with exit status 4, counts and items named.
+  max_refused_share: 0.1
 # When a training run stops by itself: trajectories per explorer and/or minutes (first reached);
 # `budget=null` runs until stopped (Ctrl-C: clean stop with a final checkpoint).
 budget:

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from macarons_config.devices import parse_device
-from macarons_config.readers import Section, integer, number, text
+from macarons_config.readers import Section, fraction, integer, number, text
 from models.config import NETWORK_NAMES
 
 NETWORKS = NETWORK_NAMES
@@ -122,6 +122,10 @@ class LearnerConfig:
       learner fresh (from initial_weights, or new networks) instead of being refused. Read by the
       launch only, for the one session whose command sets it: a readable checkpoint is always
       continued, and a resume without it is refused again.
+    max_refused_share: the largest share of the learner's item reads that may be refused as
+      damaged (memory_store.integrity.RefusedItems: refusals / (refusals + accepted)); a run whose
+      learner refused more ends with a non-zero exit status, the counts and the first items
+      named (read by the launch only).
     device: where the networks, optimiser states, replay tensors and the learner's generator
       live: "auto" (CUDA when torch sees a GPU in the learner's process), "cpu", "cuda" or
       "cuda:N" (models.device). Checkpoints and published weights hold CPU tensors.
@@ -142,6 +146,7 @@ class LearnerConfig:
     initial_weights: str | None = None
     coverage_distant_steps: int = 0
     fresh_on_resume: bool = False
+    max_refused_share: float = 0.1
     device: str = "auto"
 
     @classmethod
@@ -155,7 +160,8 @@ class LearnerConfig:
             replay = ReplayConfig(depth=0, occupancy=replay.occupancy, coverage=replay.coverage)
         d = Section(d, section, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
                                  "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights",
-                                 "coverage_distant_steps", "fresh_on_resume", "device"))
+                                 "coverage_distant_steps", "fresh_on_resume",
+                                 "max_refused_share", "device"))
         initial = d.optional(text, "initial_weights", what="a path to a weights file or null")
         lr = _per_network(d.get("lr", None), "learner.lr", {"depth": 1e-4, "occupancy": 1e-4, "coverage": 1e-4},
                           number, low=0, low_open=True)
@@ -172,6 +178,7 @@ class LearnerConfig:
                    wait_s=d.number("wait_s", 0.05, 0, low_open=True), track=track,
                    initial_weights=initial, device=parse_device(d.get("device", "auto"), "learner.device"),
                    fresh_on_resume=d.boolean("fresh_on_resume", False),
+                   max_refused_share=d.read(fraction, "max_refused_share", 0.1),
                    coverage_distant_steps=d.integer("coverage_distant_steps", 0, 0))
 
     @classmethod

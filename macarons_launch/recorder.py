@@ -175,6 +175,29 @@ class Recorder:
             self._board.close()
 
 
+def refused_record(learner: dict | None, limit: float, memory_url: str) -> dict | None:
+    """summary.json's `memory_refused`: what the learner refused as damaged (refusals, accepted
+    reads, the share refused, the distinct items and the first of them named with why), against
+    learner.max_refused_share (`exceeded`), with a one-line `message` for the console; None when
+    the learner said nothing (a run that started none)."""
+    refused = (learner or {}).get("memory_refused")
+    if not refused:
+        return None
+    refusals, accepted = int(refused.get("refusals", 0)), int(refused.get("accepted", 0))
+    share = refusals / (refusals + accepted) if refusals + accepted else 0.0
+    record = {"refusals": refusals, "accepted": accepted, "share": share, "limit": limit,
+              "exceeded": share > limit, "items": int(refused.get("items", 0)),
+              "named": list(refused.get("named") or [])}
+    updates = sum((learner.get("updates") or {}).values())
+    first = f"; the first: {record['named'][0]}" if record["named"] else ""
+    record["message"] = (f"the learner refused {refusals} of {refusals + accepted} item reads as damaged "
+                         f"({100 * share:.1f} %, over learner.max_refused_share={limit}): {record['items']} "
+                         f"distinct item(s){first}. It did {updates} update(s) in all, lag "
+                         f"{float(learner.get('lag') or 0):.1f} inserts. Check the memory with python -m "
+                         f"memory_store.check {memory_url}") if record["exceeded"] else None
+    return record
+
+
 def write_summary(summary: dict, plan, inserted_before: int, inserted: int) -> dict:
     """The run's summary completed (complete_summary) and written to <run_dir>/summary.json;
     returns it."""

@@ -46,7 +46,9 @@ CHANGEABLE_DEVICES = ("learner.device", "explorer.device")
 # ... and whether a resume whose learner checkpoint is missing or unreadable may start the
 # learner fresh: the command's say for its own session (training.fresh_start).
 CHANGEABLE_START = ("learner.fresh_on_resume",)
-TRAINING_CHANGEABLE = CHANGEABLE_ON_RESUME + CHANGEABLE_DEVICES + CHANGEABLE_START
+# ... and how much of a damaged memory the run tolerates: what it checks, not what it computes.
+CHANGEABLE_CHECKS = ("learner.max_refused_share",)
+TRAINING_CHANGEABLE = CHANGEABLE_ON_RESUME + CHANGEABLE_DEVICES + CHANGEABLE_START + CHANGEABLE_CHECKS
 CHANGEABLE = ", ".join(TRAINING_CHANGEABLE)
 # What a resume of an evaluation may change: how many of the seeded starts (the first N), which
 # policies, how many Ray actors fly, the progress bar; the rest decides what a trajectory is.

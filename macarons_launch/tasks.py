@@ -15,6 +15,9 @@ from macarons_launch.evaluate import evaluate_task
 
 EXIT_BAD_CONFIG = 2
 EXIT_BAD_INPUT = 3
+# The run went through but its learner could not train as owed: it refused more of the memory's
+# items as damaged than learner.max_refused_share allows (summary.json's memory_refused).
+EXIT_NOT_TRAINED = 4
 
 # The objective of the last training job (mean ground-truth AUC of its last trajectories),
 # returned by launch.main() so that a Hydra sweeper (e.g. Optuna) can optimise it.
@@ -24,7 +27,13 @@ LAST_OBJECTIVE: dict = {}
 def _stop_status(summary: dict) -> int:
     from macarons_launch.signals import EXIT_TERMINATED
 
-    return EXIT_TERMINATED if summary.get("reason") == "terminated" else 0
+    refused = summary.get("memory_refused") or {}
+    if refused.get("exceeded"):
+        # Said even for a stopped run; "run finished" above it must not read as success.
+        print(f"not trained as owed: {refused['message']}", file=sys.stderr)
+    if summary.get("reason") == "terminated":
+        return EXIT_TERMINATED
+    return EXIT_NOT_TRAINED if refused.get("exceeded") else 0
 
 
 def train_task(cfg: DictConfig, overrides=None) -> int:

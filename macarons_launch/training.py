@@ -23,8 +23,8 @@ from macarons_config.safe_files import write_atomic, write_new
 from macarons_launch.display import summary_lines, track_line
 from macarons_launch.memory import open_memory
 from macarons_launch.plan import SystemPlan, plan_of
-from macarons_launch.recorder import (complete_summary, finished_trajectories, remaining_trajectories,
-                                      trajectory_rows, write_summary)
+from macarons_launch.recorder import (complete_summary, finished_trajectories, refused_record,
+                                      remaining_trajectories, trajectory_rows, write_summary)
 from macarons_launch.run_folder import OVERRIDES, Claim, resolved_config
 
 
@@ -170,6 +170,9 @@ def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, checked: Chec
     summary = _supervised(plan, task)
     if checked.fresh:
         summary["fresh_learner"] = checked.fresh
+    # How much of what the learner drew was refused as damaged; tasks ends the run non-zero over the limit.
+    summary["memory_refused"] = refused_record(summary.get("learner"), plan.learner.config.max_refused_share,
+                                               plan.memory_url)
     summary = write_summary(summary, plan, inserted_before, _inserted(store))
     print(summary_lines(summary, plan))
     return summary

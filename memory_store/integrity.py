@@ -100,13 +100,16 @@ class RefusedItem:
 
 class RefusedItems:
     """What a sampler refused as damaged: every refusal counted (`refusals`), each distinct
-    item kept (`items`) and logged once, as a warning naming it."""
+    item kept (`items`) and logged once, as a warning naming it; `accepted` counts the items
+    read and kept beside them, so that a caller can tell a memory with one bad chunk among many
+    from one where nearly every draw is refused."""
 
     def __init__(self, logger: logging.Logger):
         self._logger = logger
         self._lock = threading.Lock()
         self._items: dict[tuple, RefusedItem] = {}
         self.refusals = 0
+        self.accepted = 0
 
     @staticmethod
     def key(kind: str, view, index: int) -> tuple:
@@ -119,6 +122,11 @@ class RefusedItems:
                 self.refusals += 1
                 return True
             return False
+
+    def accept(self, count: int) -> None:
+        """`count` items were read and found whole."""
+        with self._lock:
+            self.accepted += count
 
     def refuse(self, key: tuple, item: RefusedItem) -> None:
         with self._lock:
@@ -136,4 +144,5 @@ class RefusedItems:
     def summary(self, listed: int = 20) -> dict:
         """For a learner's status and summary: counts and the first `listed` items named."""
         items = self.items
-        return {"refusals": self.refusals, "items": len(items), "named": [i.describe() for i in items[:listed]]}
+        return {"refusals": self.refusals, "accepted": self.accepted, "items": len(items),
+                "named": [i.describe() for i in items[:listed]]}

@@ -248,6 +248,7 @@ class MemorySampler:
                 refused.append((view, index, newest))
             else:
                 accepted.append((view, index, newest, data))
+        self.refused.accept(len(accepted))
         return accepted, refused
 
     def _read_items(self, kind: SamplingKind, items: list[tuple[SlotView, int, bool]]) -> list[dict | ItemDamage]:

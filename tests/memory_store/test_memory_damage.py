@@ -134,6 +134,22 @@ def test_the_sampler_skips_damaged_items_counts_and_logs_them(path, case, caplog
         sampler.read(kind, 0, 0, at)
 
 
+def test_the_sampler_counts_the_items_it_accepted_beside_those_it_refused(path):
+    """The share of draws refused (what a run checks against learner.max_refused_share) needs
+    the reads that were kept: every uniform draw delivered, and each explorer's newest item once
+    per kind (it is kept and served again while its slot is unchanged; nothing writes here)."""
+    array, index, damage, _, _, _ = CASES[sorted(CASES)[0]]
+    damage(_chunk(path, 0, array, *index))
+    sampler = MemorySampler(MemoryStore.open(path), KINDS, seed=5, prefetch_depth=0)
+    batches, draws = 25, 6
+    for kind in KINDS:
+        for _ in range(batches):
+            assert sampler.sample(kind, draws).size == 1 + draws
+    summary = sampler.refused.summary()
+    assert summary["accepted"] == len(KINDS) * (batches * draws + 1)
+    assert summary["refusals"] == sampler.refused.refusals > 0 and sampler.discarded_reads == 0
+
+
 def test_a_damaged_newest_item_leaves_its_explorer_out_of_the_batch(path):
     # Trajectory 1's step 1 (its newest) loses its rgb frames: no newest item of explorer 0.
     _delete(_chunk(path, 1, "rgb", 2, 0, 0, 0))

@@ -4,6 +4,7 @@ and reports them in its summary (no Ray: the explorer and learner services run i
 process)."""
 
 import csv
+import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -67,3 +68,65 @@ def test_the_learner_replays_around_a_damaged_step_and_reports_it(tmp_path):
     assert refused["items"] == 2 and refused["refusals"] >= 2           # step 1 as occupancy and as coverage item
     assert all("explorer 0 trajectory 0 step 1 " in line and "_pack_step" in line and "is missing" in line
                for line in refused["named"])
+
+
+def _fly_one(folder, *overrides):
+    """A memory of one perfect-depth trajectory (no depth replay: every update reads the step
+    pack), flown in this process; returns its url."""
+    from workers.service import ExplorerService
+
+    plan, _ = plan_for(folder, "track=perfect_depth", *overrides)
+    open_memory(plan, "train")
+    service = ExplorerService(plan.explorer, 0, LocalLink(plan.explorer.models))
+    assert len(service.run(1)) == 1
+    service.close()
+    return plan.memory_url
+
+
+def _learner_in_process(plan, task):
+    """The supervisor of a replay without Ray: the learner service until it has caught up."""
+    from learner.service import LearnerService
+
+    learner = LearnerService(plan.learner)
+    learner.start()
+    deadline = time.monotonic() + 300
+    while not learner.status()["caught_up"] and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return {"reason": "memory replayed", "seconds": 0.0, "task": task, "finished_trajectories": {},
+            "learner": learner.stop(), "explorers": {}, "restarts": {"learner": 0, "explorers": {}},
+            "trajectories": []}
+
+
+def test_a_replay_that_refuses_most_of_the_memory_ends_non_zero_with_the_counts(tmp_path, capsys, monkeypatch):
+    """The issue's probe: flipped bytes in the memory, and task=replay exited 0 with "run
+    finished (memory replayed)" after almost none of its owed updates."""
+    import macarons_launch.training as training
+    from macarons_launch.tasks import EXIT_NOT_TRAINED
+
+    url = _fly_one(tmp_path / "flown", "explorer.steps=2")
+    for chunk in (Path(url) / "explorer_000" / "slot_00" / "_pack_step" / "c").rglob("*"):
+        if chunk.is_file():                               # every step's row: 4 bytes flipped
+            data = bytearray(chunk.read_bytes())
+            data[len(data) // 2:len(data) // 2 + 4] = bytes(b ^ 0xFF for b in data[len(data) // 2:len(data) // 2 + 4])
+            chunk.write_bytes(bytes(data))
+    monkeypatch.setattr(training, "_supervised", _learner_in_process)
+    line = ("preset=tiny", "track=perfect_depth", "task=replay", f"memory.url={url}", "memory.batch_timeout_s=1",
+            "train.progress=false")
+    assert dispatch(compose_config(*line, f"run_dir={tmp_path / 'replay'}")) == EXIT_NOT_TRAINED
+    err = capsys.readouterr().err
+    summary = json.loads((tmp_path / "replay" / "summary.json").read_text())
+    refused = summary["memory_refused"]
+    assert refused["exceeded"] and refused["limit"] == 0.1 and refused["accepted"] == 0
+    assert refused["share"] == 1.0 and refused["refusals"] == summary["learner"]["memory_refused"]["refusals"] > 0
+    # Both steps refused (as the items of the network the learner was stuck on), each named with why.
+    assert {item.split(" step ")[1].split()[0] for item in refused["named"]} == {"0", "1"}
+    assert refused["items"] == len(refused["named"])
+    assert all("_pack_step" in item and "fails its crc32c checksum" in item for item in refused["named"])
+    message = err.strip().splitlines()[-1]
+    assert message.startswith(f"not trained as owed: the learner refused {refused['refusals']} of "
+                              f"{refused['refusals']} item reads as damaged (100.0 %")
+    assert "memory_store.check" in message and "Traceback" not in err
+    # The same replay allowed to refuse everything ends 0, the counts still in its summary.
+    assert dispatch(compose_config(*line, "learner.max_refused_share=1", f"run_dir={tmp_path / 'allowed'}")) == 0
+    allowed = json.loads((tmp_path / "allowed" / "summary.json").read_text())["memory_refused"]
+    assert allowed["share"] == 1.0 and not allowed["exceeded"] and allowed["message"] is None
