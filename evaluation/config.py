@@ -136,7 +136,7 @@ class EvaluationConfig:
     reconstruction_tau: the threshold of the map's precision, recall and F-score, a fraction of the
       box diagonal (1 % and 2 % are reported beside it); reconstruction_points: the most points of
       a trajectory's S_t measured against the true surface (evaluation/map_tracker.py).
-    export: each learned trajectory's map and flight beside its file (PLY, GLB, PNG:
+    export: each learned trajectory's map and flight beside its file (PLY, GLB, PNG, GIF:
       evaluation/exports.py).
     """
 

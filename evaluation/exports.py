@@ -11,7 +11,9 @@
   them, so that the GLB stays near a megabyte; the PLY holds them all). Geometry is in the
   scene's world coordinates; scenes whose up axis is not +y get a node rotation to glTF's +y up;
 * `<stem>.png`: an oblique view of the path over the map (matplotlib), the map's points within
-  the camera box, at most PNG_POINTS of them.
+  the camera box, at most PNG_POINTS of them;
+* `<stem>.gif`: the flight, each pose frame the planner perceived as its RGB, perceived depth and
+  true depth side by side (evaluation/flight_video.py).
 
 Files are written through a temporary file renamed over the name, so a crash never leaves half
 of one.
@@ -27,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from evaluation.flight_video import gif_bytes
 from scenes.camera import horizontal_axes, up_vector
 
 # A frustum's depth, a fraction of the box diagonal.
@@ -182,9 +185,10 @@ def png_bytes(scene, trajectory, points: np.ndarray, colours: np.ndarray) -> byt
 
 
 def write_exports(folder: Path, stem: str, scene, trajectory) -> dict:
-    """<stem>.ply, .glb and .png of a trajectory that kept its map (run_trajectory's keep_map) in
-    `folder`; returns {"ply", "glb", "png": file names, "points": rows of S_t, "bytes": {kind:
-    size}, "glb_points": the map's points in the GLB, "seconds": the time writing them took}."""
+    """<stem>.ply, .glb, .png and .gif of a trajectory that kept its map (run_trajectory's keep_map)
+    in `folder` (no GIF without flight frames); returns {"ply", "glb", "png", "gif": file names,
+    "points": rows of S_t, "bytes": {kind: size}, "glb_points": the map's points in the GLB,
+    "seconds": the time writing them took}."""
     began = time.perf_counter()
     surface = trajectory.surface_map
     if surface is None:
@@ -196,5 +200,8 @@ def write_exports(folder: Path, stem: str, scene, trajectory) -> dict:
     sizes = {"ply": _write(folder / names["ply"], ply_bytes(points, colours)),
              "glb": _write(folder / names["glb"], glb_bytes(scene, trajectory, points, colours)),
              "png": _write(folder / names["png"], png_bytes(scene, trajectory, points, colours))}
+    if trajectory.flight_frames is not None and len(trajectory.flight_frames):
+        names["gif"] = f"{stem}.gif"
+        sizes["gif"] = _write(folder / names["gif"], gif_bytes(trajectory.flight_frames))
     return {**names, "points": int(len(points)), "glb_points": len(points[::glb_stride(len(points))]),
             "bytes": sizes, "seconds": time.perf_counter() - began}

@@ -12,6 +12,7 @@ from macarons_config.errors import ConfigError
 from evaluation.baselines import make_policy
 from evaluation.config import LEARNED_POLICIES, EvaluationConfig
 from evaluation.coverage import CoverageLengths, CoverageTracker
+from evaluation.flight_video import FlightFrames
 from evaluation.learning_diagnostics import TrajectoryDiagnostics, decision_candidates
 from evaluation.map_tracker import MapSettings
 from evaluation.metrics import auc
@@ -36,6 +37,8 @@ class Trajectory:
       other policies or with evaluation.diagnostics_every = 0.
     surface_map: a learned planner's final S_t with its colours (evaluation.surface_map.SurfaceMap)
       when run_trajectory was asked to keep it (the exports read it), else None;
+    flight_frames: with surface_map, the pose frames the planner perceived, its depth and the true
+      depth beside them (evaluation.flight_video.FlightFrames), else None;
     exports: the files evaluation.exports wrote of it (names, bytes, seconds), else None.
     """
 
@@ -53,6 +56,7 @@ class Trajectory:
     seconds: float
     diagnostics: dict | None = None
     surface_map: SurfaceMap | None = field(default=None, compare=False, repr=False)
+    flight_frames: FlightFrames | None = field(default=None, compare=False, repr=False)
     exports: dict | None = None
 
 
@@ -91,7 +95,8 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
     (its depth on the frames it was shown, its occupancy, its gains against the true gains
     measured by this trajectory's tracker, and the map S_t it rebuilt against the true surface);
     the diagnostics' seconds count in `seconds`. keep_map: a learned planner's trajectory keeps its
-    final S_t, coloured, as `surface_map` (what evaluation.exports writes).
+    final S_t, coloured, as `surface_map`, and its perceived pose frames as `flight_frames` (what
+    evaluation.exports writes).
     """
     began = time.perf_counter()
     lengths = CoverageLengths.from_config(config.coverage, scene.box.diagonal)
@@ -104,10 +109,11 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
                                             depth_range=config.coverage.sensor_range,
                                             map_settings=MapSettings(config.reconstruction_tau,
                                                                      config.reconstruction_points))
-    surface_map = None
+    surface_map = flight_frames = None
     if policy.name in LEARNED_POLICIES and keep_map:
         surface_map = diagnostics.map if diagnostics is not None else SurfaceMap(scene.box.diagonal, scene.K)
-    flying = _Flying(scene, policy, tracker, diagnostics, config, surface_map)
+        flight_frames = FlightFrames(scene.box.diagonal, config.coverage.sensor_range * scene.box.diagonal)
+    flying = _Flying(scene, policy, tracker, diagnostics, config, surface_map, flight_frames)
     pose = int(start_pose)
     frame = scene.render_pose(pose)
     flying.add(frame.world_T_cam, True, 0)
@@ -129,7 +135,8 @@ def run_trajectory(scene, policy: Policy, points: SurfacePoints, start_pose: int
         frame_world_T_cam=np.asarray(flying.world_T_cam), frame_is_pose=np.asarray(flying.is_pose),
         frame_step=np.asarray(flying.frame_step), pose_indices=np.asarray(visited, dtype=np.int64),
         coverage=curve, auc=auc(curve), seconds=time.perf_counter() - began,
-        diagnostics=None if diagnostics is None else diagnostics.summary(), surface_map=surface_map)
+        diagnostics=None if diagnostics is None else diagnostics.summary(), surface_map=surface_map,
+        flight_frames=flight_frames)
 
 
 class _Flying:
@@ -139,10 +146,10 @@ class _Flying:
 
     def __init__(self, scene, policy: Policy, tracker: CoverageTracker,
                  diagnostics: TrajectoryDiagnostics | None, config: EvaluationConfig,
-                 surface_map: SurfaceMap | None = None):
+                 surface_map: SurfaceMap | None = None, flight_frames: FlightFrames | None = None):
         self.scene, self.policy, self.tracker = scene, policy, tracker
         self.diagnostics, self.config = diagnostics, config
-        self.surface_map = surface_map
+        self.surface_map, self.flight_frames = surface_map, flight_frames
         self.decisions = 0
         self.grants_truth = policy.uses_ground_truth
         self.world_T_cam, self.is_pose, self.frame_step = [], [], []
@@ -188,6 +195,8 @@ class _Flying:
             elif self.surface_map is not None:
                 self.surface_map.capacity = capacity
         self.decisions += 1
+        if self.flight_frames is not None:
+            self.flight_frames.add(recent[-1], reconstruction.last_decision.perceived[-1])
         if self.diagnostics is not None:
             _diagnose(self.diagnostics, reconstruction.last_decision, recent, candidates, observation, step)
         else:

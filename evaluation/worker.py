@@ -105,7 +105,7 @@ class EvaluationWorker:
 
             stem = trajectory_filename(trajectory).removesuffix(".json")
             trajectory = replace(trajectory, exports=write_exports(self.folder, stem, scene, trajectory))
-        trajectory = replace(trajectory, surface_map=None)
+        trajectory = replace(trajectory, surface_map=None, flight_frames=None)
         if writes:
             write_trajectory(self.folder, trajectory, scene, self.config, len(points), scene_entry=record)
         return ItemResult(item, trajectory, record)

@@ -11,7 +11,8 @@ evaluation:
   variant: visibility
   write_trajectories: true
   # Each learned policy's trajectory also writes, beside its file, the final map S_t as a coloured
-  # PLY, a GLB (scene mesh, camera path, frustums, map) and an oblique-view PNG (docs/evaluation.md).
+  # PLY, a GLB (scene mesh, camera path, frustums, map), an oblique-view PNG and a GIF of its pose
+  # frames with perceived and true depth: about 8 MB a 100-step cpu trajectory (docs/evaluation.md).
   export: true
   # Trained learned planners (policy=macarons / macarons_perfect_depth): a weights file or a
   # learner checkpoint; null: the weights that ship with the repository, `shipped_weights`

@@ -151,6 +151,14 @@ def test_a_point_takes_the_colour_of_its_pixel():
     np.testing.assert_allclose(surface.depth, depth.reshape(-1)[:100] / 2.0, rtol=1e-5)      # z in its frame
 
 
+def test_depth_colours_are_black_where_undefined():
+    from evaluation.flight_video import depth_colours
+
+    colours = depth_colours(np.array([[np.nan, 0.0, 0.5, 1.0, 1.5]]), 1.0)
+    assert np.all(colours[0, [0, 1, 4]] == 0)
+    assert colours[0, 2].any() and not np.array_equal(colours[0, 2], colours[0, 3])
+
+
 def _normalised(world_T_cam, scale):
     pose = np.array(world_T_cam, dtype=np.float64)
     pose[:3, 3] /= scale

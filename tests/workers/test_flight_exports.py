@@ -54,7 +54,7 @@ def test_the_files_and_their_record(exported):
     record = json.loads((folder / "castle_0__macarons_perfect_depth_untrained__start00.json").read_text())
     exports = record["exports"]
     assert exports["points"] == len(cloud) > 0
-    for kind in ("ply", "glb", "png"):
+    for kind in ("ply", "glb", "png", "gif"):
         assert exports[kind] == f"castle_0__{POLICY}__start00.{kind}"
         assert (folder / exports[kind]).stat().st_size == exports["bytes"][kind]
     assert baseline.exports is None and not list(folder.glob("*random*.ply"))      # baselines have no map
@@ -87,6 +87,23 @@ def test_the_glb_holds_the_mesh_the_path_the_frustums_and_the_map(exported):
     # The castle is z-up: the node turns it to glTF's +y up.
     transform, _ = glb.graph.get("map")
     np.testing.assert_allclose(transform[:3, :3] @ up_vector(scene.up_axis), [0, 1, 0], atol=1e-12)
+
+
+def test_the_gif_shows_each_perceived_pose_frame_beside_its_depths(exported):
+    folder, scene, trajectory, _, _ = exported
+    gif = Image.open(folder / trajectory.exports["gif"])
+    # The planner perceives the start frame and each flight's pose frame but the last's.
+    assert gif.n_frames == len(trajectory.pose_indices) - 1 == 5
+    assert gif.size == (3 * scene.width, scene.height)
+    for number in (0, 4):
+        gif.seek(number)
+        shown = np.asarray(gif.convert("RGB"), dtype=np.float64)
+        frame = scene.render_pose(int(trajectory.pose_indices[number]))
+        assert np.abs(shown[:, :scene.width] - frame.rgb).mean() < 12          # 256 colours a frame
+        truth = shown[:, 2 * scene.width:]
+        assert np.all(truth[~frame.mask] == 0) and truth[frame.mask].max() > 0   # no hit: black
+        # Perfect depth: the perceived depth is the renderer's.
+        assert np.abs(shown[:, scene.width:2 * scene.width] - truth).mean() < 2
 
 
 def test_export_off_writes_none(tmp_path):
