@@ -42,8 +42,24 @@ def open_memory(plan, task: str, write: bool = True):
         else:
             store = (MemoryStore.open(plan.memory_url, schema, settings) if plan.resumed
                      else MemoryStore.open_or_create(plan.memory_url, schema, settings))
+    if not write:
+        check_metadata(store, plan)
     check_memory_track(store, plan)
     return store
+
+
+def check_metadata(store, plan) -> None:
+    """Before the run is accepted (Ray not started): ConfigError naming the first damaged or
+    missing zarr.json of the memory's groups and arrays (memory_store.check.metadata_problems).
+    An explorer would otherwise commit steps into a damaged memory and the learner fail on it
+    after Ray had started."""
+    from memory_store.check import metadata_problems
+
+    problems = metadata_problems(store)
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise ConfigError("memory.url", f"the memory {plan.memory_url} is damaged: {problems[0]}{more}; "
+                                        f"python -m memory_store.check {plan.memory_url} lists every problem")
 
 
 def memory_depths(store) -> set[str]:

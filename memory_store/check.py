@@ -2,12 +2,14 @@
 its command line `python -m memory_store.check <url>` (exit status 0 when the store is sound, 1
 otherwise).
 
-Checked: the stamp; every explorer group's commit table (readable, shape, values within
-range, trajectory ids consistent with the ring); every used slot's arrays (present, shapes,
+Checked: the stamp; every explorer group (its metadata) and commit table (readable, shape,
+values within range, trajectory ids consistent with the ring); every used slot's group
+metadata and arrays (present, shapes,
 chunks, dtypes as the schema says) and, for committed steps, that every chunk under their
 rows is there and passes its checksum (each missing or damaged one is reported by array,
 step and file), the step table names the right explorer, trajectory and step, and append
-end offsets grow monotonically within capacity.
+end offsets grow monotonically within capacity. metadata_problems is the part of this walk
+that reads no chunk under the steps, what a launch checks before Ray starts.
 
 Exit status 2 when the URL cannot be used at all (no library for it, endpoint unreachable,
 no such bucket: nothing was checked).
@@ -69,6 +71,11 @@ def check_store(url: StoreURL) -> CheckReport:
         except MemoryStoreError as err:
             problems.append(str(err))
             continue
+        try:
+            group = store.explorer_group(explorer)
+        except MemoryStoreError as err:
+            problems.append(str(err))
+            group = None
         for slot in range(K):
             gen, traj, committed, complete, _ = (int(v) for v in table[slot])
             here = f"{where}/{layout.slot_name(slot)}"
@@ -87,6 +94,9 @@ def check_store(url: StoreURL) -> CheckReport:
                 problems.append(f"{here}: generation {gen} for a used slot")
             if committed == 0:
                 continue  # opened, nothing visible yet (its arrays may be half made if the writer died)
+            trouble = _slot_group_problem(store, group, slot, here) if group is not None else None
+            if trouble:
+                problems.append(trouble)
             problems.extend(_check_slot(store, explorer, slot, traj, committed, here))
         totals, slots = table[-1], table[:-1]
         trajectories = sorted(int(t) for t in slots[:, layout.TRAJECTORY] if t >= 0)
@@ -121,17 +131,60 @@ def _leftovers(store: MemoryStore) -> tuple[str, ...]:
             f"({sum(p.stat().st_size for p in partial)} bytes), e.g. {partial[0]}; safe to delete when no writer runs",)
 
 
-def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committed: int, here: str) -> list[str]:
+def metadata_problems(store: MemoryStore) -> list[str]:
+    """The metadata of everything a run reads or writes in the memory, before it starts: each
+    explorer's group and commit table, and for each slot with committed steps its group, its step
+    table and every array of the schema (their zarr.json, compared with the schema), one line per
+    problem naming the file. No chunk under the steps is read (that is check_store's walk), so a
+    launch can afford it: a damaged zarr.json was otherwise found by an actor after Ray started."""
     problems: list[str] = []
-    settings, schema = store.settings, store.schema
-    base = f"{layout.explorer_name(explorer)}/{layout.slot_name(slot)}"
-    arrays = {}
-    specs = dict(layout.stored_arrays(schema))
-    for name, spec in specs.items():
+    for explorer in store.explorer_ids():
+        where = layout.explorer_name(explorer)
+        try:
+            group = store.explorer_group(explorer)
+            table = store.read_commit_table(explorer)
+        except MemoryStoreError as err:
+            problems.append(str(err))
+            continue
+        for slot in range(store.settings.slots_per_explorer):
+            if table[slot, layout.TRAJECTORY] < 0 or table[slot, layout.COMMITTED] <= 0:
+                continue                  # unused, or opened with nothing visible yet (check_store's rule)
+            base = f"{where}/{layout.slot_name(slot)}"
+            trouble = _slot_group_problem(store, group, slot, base)
+            if trouble:
+                problems.append(trouble)
+                continue
+            problems += _open_slot_arrays(store, base, base, {})
+            try:
+                store.open_array(f"{base}/{layout.STEPS}")
+            except MemoryStoreError as err:
+                problems.append(f"{base}: step table {store.location(base + '/' + layout.STEPS + '/zarr.json')} "
+                                f"missing or unreadable ({err})")
+    return problems
+
+
+def _slot_group_problem(store: MemoryStore, group, slot: int, base: str) -> str | None:
+    """The line for a slot group whose zarr.json cannot be read (its attributes say how the
+    trajectory was flown), None when it opens."""
+    try:
+        group[layout.slot_name(slot)]             # opening it parses its zarr.json
+    except Exception as err:       # a damaged zarr.json surfaces as many different errors
+        return f"{base}: group metadata {store.location(base + '/zarr.json')} cannot be read ({err!r})"
+    return None
+
+
+def _open_slot_arrays(store: MemoryStore, base: str, here: str, arrays: dict) -> list[str]:
+    """Open every array of the schema in the slot at `base` into `arrays` (name -> array);
+    returns a line for each that is missing, unreadable (naming its zarr.json) or shaped
+    otherwise than the schema says."""
+    problems = []
+    settings = store.settings
+    for name, spec in layout.stored_arrays(store.schema):
         try:
             array = store.open_array(f"{base}/{name}")
         except MemoryStoreError as err:
-            problems.append(f"{here}: array {name} missing or unreadable ({err})")
+            problems.append(f"{here}: array {name} missing or unreadable: {store.location(f'{base}/{name}/zarr.json')} "
+                            f"({err})")
             continue
         shape, chunks = layout.array_shape(spec, settings), layout.array_chunks(spec, settings)
         if array.shape != shape or array.chunks != chunks or array.dtype != spec.np_dtype:
@@ -139,6 +192,15 @@ def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committ
                             f"schema says {shape} {chunks} {spec.dtype}")
             continue
         arrays[name] = array
+    return problems
+
+
+def _check_slot(store: MemoryStore, explorer: int, slot: int, traj: int, committed: int, here: str) -> list[str]:
+    settings, schema = store.settings, store.schema
+    base = f"{layout.explorer_name(explorer)}/{layout.slot_name(slot)}"
+    arrays = {}
+    specs = dict(layout.stored_arrays(schema))
+    problems = _open_slot_arrays(store, base, here, arrays)
     try:
         steps_array = store.open_array(f"{base}/{layout.STEPS}")
     except MemoryStoreError as err:

@@ -150,6 +150,20 @@ def test_the_sampler_counts_the_items_it_accepted_beside_those_it_refused(path):
     assert summary["refusals"] == sampler.refused.refusals > 0 and sampler.discarded_reads == 0
 
 
+@pytest.mark.parametrize("damaged", ["slot_00/rgb/zarr.json", "slot_01/zarr.json", "slot_00/_steps/zarr.json"])
+def test_the_metadata_walk_names_each_damaged_zarr_json(path, damaged):
+    """What a launch checks before Ray starts (issue 26, item 6): every zarr.json of the groups and
+    arrays a run reads, without reading a chunk."""
+    from memory_store.check import metadata_problems
+
+    assert metadata_problems(MemoryStore.open(path, read_only=True)) == []
+    file = path / "explorer_000" / damaged
+    file.write_bytes(file.read_bytes()[:50])                  # as `truncate -s 50` leaves it
+    problems = metadata_problems(MemoryStore.open(path, read_only=True))
+    assert len(problems) == 1 and str(file) in problems[0], problems
+    assert check_store(path).problems                          # the full walk finds it too
+
+
 def test_a_damaged_newest_item_leaves_its_explorer_out_of_the_batch(path):
     # Trajectory 1's step 1 (its newest) loses its rgb frames: no newest item of explorer 0.
     _delete(_chunk(path, 1, "rgb", 2, 0, 0, 0))

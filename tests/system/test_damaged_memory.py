@@ -130,3 +130,28 @@ def test_a_replay_that_refuses_most_of_the_memory_ends_non_zero_with_the_counts(
     assert dispatch(compose_config(*line, "learner.max_refused_share=1", f"run_dir={tmp_path / 'allowed'}")) == 0
     allowed = json.loads((tmp_path / "allowed" / "summary.json").read_text())["memory_refused"]
     assert allowed["share"] == 1.0 and not allowed["exceeded"] and allowed["message"] is None
+
+
+def test_damaged_array_metadata_is_refused_before_ray_on_replay_and_resume(tmp_path, capsys):
+    """`truncate -s 50 <memory>/explorer_000/slot_00/rgb/zarr.json`: the explorer committed new
+    steps into the memory and the learner failed with a traceback 30 s after Ray started."""
+    import ray
+
+    run = tmp_path / "run"
+    url = _fly_one(run, "explorer.steps=2")
+    _, plain = plan_for(run, "track=perfect_depth", "explorer.steps=2")
+    (run / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(plain)))
+    damaged = Path(url) / "explorer_000" / "slot_00" / "rgb" / "zarr.json"
+    damaged.write_bytes(damaged.read_bytes()[:50])
+    tables = (Path(url) / "explorer_000" / "_commit" / "c" / "0" / "0").read_bytes()
+    # fresh_on_resume: this folder has no learner checkpoint, which a resume refuses first.
+    for line in ([f"resume={run}", "budget.trajectories=2", "learner.fresh_on_resume=true"],
+                 ["preset=tiny", "track=perfect_depth", "task=replay", f"memory.url={url}",
+                  f"run_dir={tmp_path / 'replay'}"]):
+        assert dispatch(compose_config(*line), overrides=line) == EXIT_BAD_CONFIG
+        err = capsys.readouterr().err
+        assert f"the memory {url} is damaged" in err and str(damaged) in err, err
+        assert "memory_store.check" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+        assert not ray.is_initialized()
+    assert (Path(url) / "explorer_000" / "_commit" / "c" / "0" / "0").read_bytes() == tables   # nothing committed
+    assert not (tmp_path / "replay").exists()
