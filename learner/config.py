@@ -126,6 +126,9 @@ class LearnerConfig:
       damaged (memory_store.integrity.RefusedItems: refusals / (refusals + accepted)); a run whose
       learner refused more ends with a non-zero exit status, the counts and the first items
       named (read by the launch only).
+    hint_cache_mb: the most the learner keeps of swept Depth Hints, one per replayed stored window
+      (learner/hint_cache.py; about 72 kB a window at 160 x 90), in MiB; 0: every replay sweeps
+      its hints again (the same hints, slower).
     device: where the networks, optimiser states, replay tensors and the learner's generator
       live: "auto" (CUDA when torch sees a GPU in the learner's process), "cpu", "cuda" or
       "cuda:N" (models.device). Checkpoints and published weights hold CPU tensors.
@@ -147,6 +150,7 @@ class LearnerConfig:
     coverage_distant_steps: int = 0
     fresh_on_resume: bool = False
     max_refused_share: float = 0.1
+    hint_cache_mb: int = 512
     device: str = "auto"
 
     @classmethod
@@ -161,7 +165,7 @@ class LearnerConfig:
         d = Section(d, section, ("lr", "batch", "weight_decay", "warmup_steps", "tolerance", "publish_every",
                                  "checkpoint_every", "augmentation", "initialisation", "wait_s", "initial_weights",
                                  "coverage_distant_steps", "fresh_on_resume",
-                                 "max_refused_share", "device"))
+                                 "max_refused_share", "hint_cache_mb", "device"))
         initial = d.optional(text, "initial_weights", what="a path to a weights file or null")
         lr = _per_network(d.get("lr", None), "learner.lr", {"depth": 1e-4, "occupancy": 1e-4, "coverage": 1e-4},
                           number, low=0, low_open=True)
@@ -179,7 +183,8 @@ class LearnerConfig:
                    initial_weights=initial, device=parse_device(d.get("device", "auto"), "learner.device"),
                    fresh_on_resume=d.boolean("fresh_on_resume", False),
                    max_refused_share=d.read(fraction, "max_refused_share", 0.1),
-                   coverage_distant_steps=d.integer("coverage_distant_steps", 0, 0))
+                   coverage_distant_steps=d.integer("coverage_distant_steps", 0, 0),
+                   hint_cache_mb=d.integer("hint_cache_mb", 512, 0))
 
     @classmethod
     def from_cfg(cls, cfg: Mapping[str, Any]) -> "LearnerConfig":

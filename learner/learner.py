@@ -15,9 +15,10 @@ import torch
 from learner.checkpoint import LATEST, load_checkpoint, plain, save_checkpoint
 from learner.config import NETWORKS, LearnerConfig
 from learner.distant_cameras import DistantCameraCache
+from learner.hint_cache import HintCache
 from learner.initialisation import cube_histories, cube_scene
 from learner.rate_limiter import SamplesPerInsert
-from learner.replay import LOSSES, ReplaySettings, newest_occupancy_targets, with_arrays
+from learner.replay import LOSSES, ReplaySettings, depth_replay_loss, newest_occupancy_targets, with_arrays
 from learner.schedule import make_optimiser
 from memory_store.batch import BatchIds
 from models.candidate_gains import candidate_gains
@@ -77,6 +78,8 @@ class Learner:
             int(np.random.SeedSequence([self.seed, 7]).generate_state(1)[0]))
         self.rng = np.random.default_rng([self.seed, 11])
         self._distant: DistantCameraCache | None = None
+        self._hints: HintCache | None = None
+        self._hints_store = None
 
     # ---- counters ---------------------------------------------------------------------------
     @property
@@ -144,7 +147,10 @@ class Learner:
             batch = with_arrays(batch, query_occupancy=newest_occupancy_targets(self.sampler.store, batch))
         elif name == "coverage" and self.settings.distant_steps:
             batch = self._distant_cameras().with_distant_cameras(batch)
-        loss = LOSSES[name](getattr(self.networks, name), batch, self.settings, self.generator)
+        if name == "depth":
+            loss = depth_replay_loss(self.networks.depth, batch, self.settings, self.generator, self._hint_cache())
+        else:
+            loss = LOSSES[name](getattr(self.networks, name), batch, self.settings, self.generator)
         if loss is not None:
             self._step(name, loss)
         else:
@@ -169,6 +175,17 @@ class Learner:
         if self._distant is None or self._distant.store is not self.sampler.store:
             self._distant = DistantCameraCache(self.sampler.store, self.settings.distant_steps, self.settings.epsilon)
         return self._distant
+
+    def _hint_cache(self) -> HintCache | None:
+        """The Depth Hints of the windows replayed so far (None: no hints, or learner.hint_cache_mb
+        0); a new one for a new store, whose items may have the same ids."""
+        if not (self.settings.models.depth.hint_planes and self.config.hint_cache_mb):
+            return None
+        if self._hints is None or self._hints_store is not self.sampler.store:
+            settings, budget = self.settings, self.config.hint_cache_mb << 20
+            self._hints = HintCache(settings.models.depth, settings.K, settings.sources, budget)
+            self._hints_store = self.sampler.store
+        return self._hints
 
     def train_step(self, inserts: int, unavailable=()) -> UpdateResult | None:
         """The update the rate limiter asks for given `inserts` steps, or None if the

@@ -17,13 +17,12 @@ import torch
 from learner.augmentation import (colour_jitter, flip_images, jitter_factors, mirror_history_bins,
                                   mirror_points, mirror_world_T_cam, turn_about_up)
 from learner.config import AugmentationConfig
+from learner.hint_cache import HintCache, window_sweep, window_tensors
 from memory_store.batch import Batch, SamplingKind
 from models.camera_history import unpack_history
 from models.candidate_gains import candidate_gains
 from models.config import ModelsConfig
-from models.cost_volume import plane_depths
 from models.coverage_net import coverage_loss
-from models.depth_hints import plane_sweep_hint
 from models.depth_loss import depth_loss
 from models.device import module_device
 from models.view_inputs import ViewInputs, view_inputs
@@ -92,36 +91,56 @@ def draw_scene_augmentation(settings: ReplaySettings, generator: torch.Generator
     return SceneAugmentation(mirror=mirror, angle=angle)
 
 
-def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: torch.Generator) -> torch.Tensor:
+def depth_replay_loss(net, batch: Batch, settings: ReplaySettings, generator: torch.Generator,
+                      hints: HintCache | None = None) -> torch.Tensor:
     """depth_loss on B windows: target frame m, sources 0..m-1 for the network, and the
-    m previous plus the next frame for the photometric loss. Tensors go where the network is."""
+    m previous plus the next frame for the photometric loss. Tensors go where the network is.
+
+    Augmentation (settings.augmentation): an item is mirrored with its poses (images, loss and
+    hint alike). Colour jitter changes what the network sees, never what the loss compares: the
+    photometric error, auto-masking, smoothness edges and Depth Hints use the stored colours
+    (Monodepth2's and Depth Hints' convention: the jittered "color_aug" goes into the networks,
+    the loss reads "color"), so a window's hints do not change from one replay to the next.
+    Before, the loss compared the jittered frames; a sweep of jittered frames moves the winning
+    plane on 45 % of the pixels, 84 % of them in flat colour (sky), where every plane ties within
+    the jitter's rounding noise, and 12 % of the textured ones (docs/models.md, "What a depth
+    update costs").
+
+    hints: where each window's hint comes from: a learner.hint_cache.HintCache (swept once per
+    stored window, flipped for a mirrored item), or None: swept here, on the window as the loss
+    sees it, at every call."""
     device = module_device(net)
     rgb = np.asarray(batch.arrays["rgb"])                       # (B, m + 2, H, W, 3) uint8
     poses = np.asarray(batch.arrays["world_T_cam"], dtype=np.float64)
     m = settings.sources
-    images, world_T_cams = [], []
+    stored, seen, world_T_cams, mirrored = [], [], [], []
     for i in range(batch.size):
         item_rgb, item_poses = rgb[i], poses[i]
-        if _mirrored(settings, generator):
+        mirrored.append(_mirrored(settings, generator))
+        if mirrored[-1]:
             item_rgb, item_poses = flip_images(item_rgb), mirror_world_T_cam(item_poses)
-        frames = torch.from_numpy(np.ascontiguousarray(item_rgb)).to(device).permute(0, 3, 1, 2).float() / 255.0
+        frames, item_world_T_cams = window_tensors(item_rgb, item_poses, device)
+        stored.append(frames)
         if settings.augmentation is not None:
             frames = colour_jitter(frames, jitter_factors(settings.augmentation, generator))
-        images.append(frames)
-        world_T_cams.append(torch.from_numpy(item_poses.astype(np.float32)))
-    images, world_T_cams = torch.stack(images), torch.stack(world_T_cams).to(device)
+        seen.append(frames)
+        world_T_cams.append(item_world_T_cams)
+    stored, seen, world_T_cams = torch.stack(stored), torch.stack(seen), torch.stack(world_T_cams)
     K = torch.from_numpy(np.asarray(settings.K, dtype=np.float32)).to(device).expand(batch.size, 3, 3)
-    target, target_pose = images[:, m], world_T_cams[:, m]
-    prediction = net(target, images[:, :m], target_pose, world_T_cams[:, :m], K)
-    loss_sources = torch.cat([images[:, :m], images[:, m + 1:]], dim=1)
+    target_pose = world_T_cams[:, m]
+    prediction = net(seen[:, m], seen[:, :m], target_pose, world_T_cams[:, :m], K)
+    loss_sources = torch.cat([stored[:, :m], stored[:, m + 1:]], dim=1)
     loss_poses = torch.cat([world_T_cams[:, :m], world_T_cams[:, m + 1:]], dim=1)
     cfg = settings.models.depth
     hint = None
-    if cfg.hint_planes:
-        hint = plane_sweep_hint(target, loss_sources, target_pose, loss_poses, K,
-                                plane_depths(cfg.d_min, cfg.d_max, cfg.hint_planes, device=device, spacing="log"),
-                                cfg.ssim_weight, cfg.hint_window)
-    return depth_loss(prediction, target, loss_sources, target_pose, loss_poses, K, cfg.d_min, cfg.d_max,
+    if cfg.hint_planes and hints is None:
+        hint = window_sweep(stored, world_T_cams, K, m, cfg)
+    elif cfg.hint_planes:
+        hint_depth, hint_error = hints.hints(batch, device)
+        flip = torch.tensor(mirrored, device=device)
+        hint = (torch.where(flip[:, None, None, None], hint_depth.flip(-1), hint_depth),
+                torch.where(flip[:, None, None], hint_error.flip(-1), hint_error))
+    return depth_loss(prediction, stored[:, m], loss_sources, target_pose, loss_poses, K, cfg.d_min, cfg.d_max,
                       cfg.ssim_weight, cfg.smoothness_weight, spacing=cfg.output_spacing,
                       automask=cfg.automask, hint=hint).total
 

@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 
 import torch
+from torch.autograd.function import once_differentiable
 from torch.nn import functional as F
 
+from .loss_kernels import box_mean3, in_reference
 from .geometry import plane_sweep_grids, scale_intrinsics
 
 
@@ -62,6 +64,41 @@ def plane_depths(d_min: float, d_max: float, num_planes: int, dtype=torch.float3
                              spacing).to(dtype)
 
 
+class _MeanAbsDifference(torch.autograd.Function):
+    """mean over dim 2 of |warped - target| (target broadcast), with the backward autograd would
+    run for ``(warped - target).abs().mean(dim=2)``, the same values bit for bit, in fewer passes
+    over the (B, m, C, D, h, w) volume: the gradient / C is divided before it is broadcast, and
+    the target's gradient negated after its sum over sources and planes, not before (exact:
+    rounding is symmetric in sign). The volume's L1 was a sixth of a depth update at the cpu
+    preset; this takes a third of it off (benchmarks/bench_depth_update.py)."""
+
+    @staticmethod
+    def forward(ctx, warped, target):
+        difference = warped - target
+        ctx.save_for_backward(difference)
+        ctx.target_shape = target.shape
+        return difference.abs().mean(dim=2)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        (difference,) = ctx.saved_tensors
+        grad_warped = (grad / difference.shape[2]).unsqueeze(2) * difference.sgn()
+        if not ctx.needs_input_grad[1]:
+            return grad_warped, None
+        reduced = [d for d, (n, t) in enumerate(zip(grad_warped.shape, ctx.target_shape)) if t == 1 and n != 1]
+        return grad_warped, -grad_warped.sum(dim=reduced, keepdim=True)
+
+
+def _mean_abs_difference(warped: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """(warped - target).abs().mean(dim=2); as written under models.loss_kernels.reference()."""
+    if in_reference():
+        return (warped - target).abs().mean(dim=2)
+    if torch.is_grad_enabled() and (warped.requires_grad or target.requires_grad):
+        return _MeanAbsDifference.apply(warped, target)
+    return (warped - target).abs_().mean(dim=2)
+
+
 def cost_volume(target_features: torch.Tensor, source_features: torch.Tensor,
                 target_world_T_cam: torch.Tensor, source_world_T_cam: torch.Tensor,
                 K: torch.Tensor, image_size: tuple[int, int], depths: torch.Tensor):
@@ -84,7 +121,7 @@ def cost_volume(target_features: torch.Tensor, source_features: torch.Tensor,
         grid.reshape(batch * sources, planes * height, width, 2).to(source_features.dtype),
         mode="bilinear", padding_mode="zeros", align_corners=False,
     ).reshape(batch, sources, channels, planes, height, width)
-    distance = (warped - target_features[:, None, :, None]).abs().mean(dim=2)   # (B, m, D, h, w)
+    distance = _mean_abs_difference(warped, target_features[:, None, :, None])   # (B, m, D, h, w)
     weight = valid.to(distance.dtype)
     count = weight.sum(dim=1)
     cost = (distance * weight).sum(dim=1) / count.clamp_min(1.0)
@@ -108,6 +145,6 @@ def photometric_cost(target_rgb: torch.Tensor, source_rgb: torch.Tensor,
     # The images are features with three channels: the same sweep, then a 3x3 window.
     cost, seen = cost_volume(target_rgb, source_rgb, target_world_T_cam, source_world_T_cam, K, image_size,
                              depths)
-    cost = F.avg_pool2d(F.pad(cost, (1, 1, 1, 1), mode="replicate"), 3, 1)
+    cost = box_mean3(F.pad(cost, (1, 1, 1, 1), mode="replicate"))
     seen = F.adaptive_max_pool2d(seen.to(cost.dtype), out_size) > 0
     return F.adaptive_avg_pool2d(cost, out_size), seen

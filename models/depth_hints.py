@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .depth_loss import reprojection_errors
+from .depth_loss import reprojection_errors, target_statistics
 
 
 @torch.no_grad()
@@ -40,10 +40,11 @@ def plane_sweep_hint(target_rgb: torch.Tensor, source_rgb: torch.Tensor, target_
     best_score = torch.full((batch, height, width), float("inf"), **like)
     best_error = torch.full((batch, height, width), float("inf"), **like)
     best_depth = torch.zeros((batch, 1, height, width), **like)
+    target_stats = target_statistics(target_rgb[:, None])
     for depth in depths.tolist():
         plane = torch.full((batch, 1, height, width), depth, **like)
         error = reprojection_errors(plane, target_rgb, source_rgb, target_world_T_cam, source_world_T_cam,
-                                    K, ssim_weight).min(dim=1).values
+                                    K, ssim_weight, target_stats).min(dim=1).values
         score = error if window == 1 else F.avg_pool2d(error[:, None], window, stride=1, padding=window // 2,
                                                        count_include_pad=False)[:, 0]
         better = score < best_score

@@ -92,6 +92,20 @@ def uv_to_grid(uv: torch.Tensor, height: int, width: int) -> torch.Tensor:
     return uv * scale - 1.0
 
 
+def sampling_grid(depth: torch.Tensor, target_world_T_cam: torch.Tensor,
+                  source_world_T_cam: torch.Tensor, K_target: torch.Tensor,
+                  K_source: torch.Tensor | None = None):
+    """Where the target pixels land in a source image, given target depth: ``(grid (..., H, W,
+    2) for grid_sample, z (..., H, W) their depth in the source camera)``. Arguments as warp_grid."""
+    height, width = depth.shape[-2:]
+    K_source = K_target if K_source is None else K_source
+    source_T_target = invert_rigid(source_world_T_cam) @ target_world_T_cam
+    points_target = pixel_rays(height, width, K_target) * depth[..., None]
+    flat = points_target.reshape(*points_target.shape[:-3], height * width, 3)
+    uv, z = project_camera(transform_points(source_T_target, flat), K_source)
+    return uv_to_grid(uv, height, width).reshape(*depth.shape, 2), z.reshape(depth.shape)
+
+
 def warp_grid(depth: torch.Tensor, target_world_T_cam: torch.Tensor,
               source_world_T_cam: torch.Tensor, K_target: torch.Tensor,
               K_source: torch.Tensor | None = None):
@@ -101,14 +115,7 @@ def warp_grid(depth: torch.Tensor, target_world_T_cam: torch.Tensor,
     Returns ``(grid (..., H, W, 2) for grid_sample, valid (..., H, W) bool)``
     where valid means in front of the source camera and inside its image.
     """
-    height, width = depth.shape[-2:]
-    K_source = K_target if K_source is None else K_source
-    source_T_target = invert_rigid(source_world_T_cam) @ target_world_T_cam
-    points_target = pixel_rays(height, width, K_target) * depth[..., None]
-    flat = points_target.reshape(*points_target.shape[:-3], height * width, 3)
-    uv, z = project_camera(transform_points(source_T_target, flat), K_source)
-    grid = uv_to_grid(uv, height, width).reshape(*depth.shape, 2)
-    z = z.reshape(depth.shape)
+    grid, z = sampling_grid(depth, target_world_T_cam, source_world_T_cam, K_target, K_source)
     valid = (z > 1e-6) & (grid.abs() <= 1.0).all(dim=-1)
     return grid, valid
 

@@ -147,5 +147,8 @@ learner:
   # setup (the paper preset). 3 here: with it the planner learns to rank candidates in other
   # directions (monuments, perfect depth: AUC 0.568 -> 0.660 at equal data; docs/weights.md).
   coverage_distant_steps: 3
+  # Depth Hints swept once per replayed stored window and kept, at most this many MiB (learner/hint_cache.py;
+  # about 72 kB a window at 160 x 90); 0: swept again at every replay (the same hints, slower).
+  hint_cache_mb: 512
   # Where the learner trains: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
   device: auto

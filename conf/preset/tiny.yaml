@@ -143,5 +143,8 @@ learner:
   # Distant cameras in the coverage replay: the pose frames of steps t - K .. t + K of the item's
   # trajectory, their gains recounted against S_t (learner/distant_cameras.py); 0: the paper's main setup.
   coverage_distant_steps: 0
+  # Depth Hints swept once per replayed stored window and kept, at most this many MiB (learner/hint_cache.py;
+  # about 72 kB a window at 160 x 90); 0: swept again at every replay (the same hints, slower).
+  hint_cache_mb: 512
   # Where the learner trains: auto (CUDA when torch sees a GPU), cpu, cuda, cuda:N.
   device: auto

@@ -40,3 +40,24 @@ def test_cost_is_zero_where_no_source_sees_the_plane_point():
                              source_pose[None, None], intrinsics(height, width, batch_shape=(1,)),
                              (height, width), plane_depths(0.5, 2.0, 4))
     assert not seen.any() and torch.equal(cost, torch.zeros_like(cost))
+
+
+def test_the_volumes_l1_has_autograds_gradients_bit_for_bit():
+    from models.cost_volume import _mean_abs_difference
+
+    generator = torch.Generator().manual_seed(0)
+    warped = torch.rand(2, 2, 5, 6, 4, 7, generator=generator, requires_grad=True)
+    target = torch.rand(2, 1, 5, 1, 4, 7, generator=generator, requires_grad=True)
+    warped.data[0, 0, 0, 0] = target.data[0, 0, 0, 0]          # |0| has a zero gradient, as abs's
+    grad = torch.randn(2, 2, 6, 4, 7, generator=generator)
+    plain = (warped - target).abs().mean(dim=2)
+    ours = _mean_abs_difference(warped, target)
+    assert torch.equal(ours, plain)
+    got = torch.autograd.grad(ours, (warped, target), grad)
+    for expected, mine in zip(torch.autograd.grad(plain, (warped, target), grad, retain_graph=True), got):
+        assert torch.equal(mine, expected)
+    assert float(got[0][0, 0, 0, 0].abs().max()) == 0.0
+    (only_warped,) = torch.autograd.grad(_mean_abs_difference(warped, target.detach()), warped, grad)
+    assert torch.equal(only_warped, torch.autograd.grad(plain, warped, grad)[0])
+    with torch.no_grad():
+        assert torch.equal(_mean_abs_difference(warped, target), plain)
