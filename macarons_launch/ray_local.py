@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -30,18 +32,23 @@ def ray_for_run(run_dir: Path, address: str | None, num_cpus: int | None, log_to
         from macarons_launch.processes import descendants
 
         before_ray = descendants(os.getpid())
-    if owned and address:
-        join_cluster(address, log_to_console)
-    elif owned:
-        start_local_ray(num_cpus or os.cpu_count(), configure_logging=log_to_console)
-    ray_log = ray_log_file(run_dir) if owned else None
-    processes = None
-    if before_ray is not None:
-        from macarons_launch.processes import ProcessRecord
-
-        processes = ProcessRecord(run_dir, before_ray)
-        processes.refresh()
+    # The launch's SIGTERM handler (signals): ray.init puts Ray's own in place (it stops Ray's
+    # processes and exits), so the launch's goes back as soon as Ray has started.
+    handler = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
+    ray_log = processes = None
     try:
+        if owned and address:
+            join_cluster(address, log_to_console)
+        elif owned:
+            start_local_ray(num_cpus or os.cpu_count(), configure_logging=log_to_console)
+        if callable(handler):
+            signal.signal(signal.SIGTERM, handler)
+        ray_log = ray_log_file(run_dir) if owned else None
+        if before_ray is not None:
+            from macarons_launch.processes import ProcessRecord
+
+            processes = ProcessRecord(run_dir, before_ray)
+            processes.refresh()
         yield processes
     finally:
         if owned:

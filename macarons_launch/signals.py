@@ -7,6 +7,13 @@ raises Terminated (a KeyboardInterrupt) in the main thread, which the supervisor
 Ctrl-C (explorers stop after their step, the learner writes its final checkpoint, summary.json says
 "terminated"); once the run is stopping (that way, or at its budget), SIGTERM is ignored so
 that the stop can finish.
+
+The launch installs it from its first second (training.train_task, before the run folder is
+claimed and Ray started): a SIGTERM while the run starts unwinds it (the locks released, the
+Ray it started shut down) and the launch exits 143 without running anything. Ray's start puts
+its own handler in place; ray_local puts the run's back right after. The supervisor's own
+`sigterm_stops()` inside finds it installed and uses the same StopSignals, so that once the
+run is stopping a SIGTERM stays ignored until the launch has written its summary.
 """
 
 from __future__ import annotations
@@ -49,12 +56,15 @@ class StopSignals:
 def sigterm_stops():
     """Within: the first SIGTERM raises Terminated in the main thread (only there can Python
     install a handler); yields the StopSignals; restores the previous handler after."""
-    signals = StopSignals()
     if threading.current_thread() is not threading.main_thread():
-        yield signals
+        yield StopSignals()
         return
     previous = signal.getsignal(signal.SIGTERM)
-    # Installed after ray.init: it replaces Ray's own (C-level) SIGTERM handler in this process.
+    if isinstance(getattr(previous, "__self__", None), StopSignals):
+        yield previous.__self__       # installed further out: one stop for the whole launch
+        return
+    signals = StopSignals()
+    # Installed after ray.init (a supervisor used alone) it replaces Ray's own handler in this process.
     signal.signal(signal.SIGTERM, signals.handler)
     try:
         yield signals

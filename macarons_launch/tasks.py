@@ -12,6 +12,7 @@ from omegaconf import DictConfig
 from macarons_config.errors import ConfigError
 from macarons_config.safe_files import UnsafeFileError
 from macarons_launch.evaluate import evaluate_task
+from macarons_launch.signals import EXIT_TERMINATED, Terminated
 
 EXIT_BAD_CONFIG = 2
 EXIT_BAD_INPUT = 3
@@ -25,8 +26,6 @@ LAST_OBJECTIVE: dict = {}
 
 
 def _stop_status(summary: dict) -> int:
-    from macarons_launch.signals import EXIT_TERMINATED
-
     refused = summary.get("memory_refused") or {}
     if refused.get("exceeded"):
         # Said even for a stopped run; "run finished" above it must not read as success.
@@ -71,6 +70,11 @@ def dispatch(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     except MeshError as error:
         print(f"invalid scene input: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Terminated:
+        # SIGTERM while the run started (signals): unwound, nothing run, the run folder released.
+        print("stopped by SIGTERM while the run started: nothing was run; the run folder and memory are released "
+              "and the Ray it started is shut down", file=sys.stderr)
+        return EXIT_TERMINATED
     except UnsafeFileError as error:
         # A link where a run file goes, found at the write itself (the launch checks the run
         # folder for links before anything is written; this is one planted since).

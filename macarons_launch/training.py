@@ -26,23 +26,28 @@ from macarons_launch.plan import SystemPlan, plan_of
 from macarons_launch.recorder import (complete_summary, finished_trajectories, refused_record,
                                       remaining_trajectories, trajectory_rows, write_summary)
 from macarons_launch.run_folder import OVERRIDES, Claim, resolved_config
+from macarons_launch.signals import StopSignals, Terminated, sigterm_stops
 
 
 def train_task(cfg, overrides: list[str] | None = None) -> dict:
     """Run training; returns the summary (also written to <run_dir>/summary.json). overrides:
-    the command line's (run_folder.resolved_config)."""
-    plain, run_dir, resumed = resolved_config(cfg, overrides)
-    plan = plan_of(plain, run_dir, resumed, "train")
-    return _run(plan, plain, "train", overrides)
+    the command line's (run_folder.resolved_config). SIGTERM stops it from the first second
+    (signals): during the start-up it raises signals.Terminated once the run folder is released
+    and the Ray it started shut down (tasks.dispatch: exit status 143)."""
+    with sigterm_stops() as signals:
+        plain, run_dir, resumed = resolved_config(cfg, overrides)
+        plan = plan_of(plain, run_dir, resumed, "train")
+        return _run(plan, plain, "train", overrides, signals)
 
 
 def replay_task(cfg, overrides: list[str] | None = None) -> dict:
     """Replay an existing memory with the learner alone; returns the summary."""
-    plain, run_dir, resumed = resolved_config(cfg, overrides)
-    if not (plain.get("memory") or {}).get("url") and not resumed:
-        raise ConfigError("memory.url", "task=replay needs an existing memory: memory.url=<path to memory.zarr>")
-    plan = plan_of(plain, run_dir, resumed, "replay")
-    return _run(plan, plain, "replay", overrides)
+    with sigterm_stops() as signals:
+        plain, run_dir, resumed = resolved_config(cfg, overrides)
+        if not (plain.get("memory") or {}).get("url") and not resumed:
+            raise ConfigError("memory.url", "task=replay needs an existing memory: memory.url=<path to memory.zarr>")
+        plan = plan_of(plain, run_dir, resumed, "replay")
+        return _run(plan, plain, "replay", overrides, signals)
 
 
 @dataclass(frozen=True)
@@ -130,7 +135,8 @@ def _set_aside_name(checkpoint: Path) -> Path:
     return checkpoint.with_name(f"{checkpoint.name}.unreadable")
 
 
-def _run(plan: SystemPlan, plain: dict, task: str, overrides: list[str] | None = None) -> dict:
+def _run(plan: SystemPlan, plain: dict, task: str, overrides: list[str] | None = None,
+         signals: StopSignals | None = None) -> dict:
     """Claim the run folder, check, and only then write into it and run."""
     claim = Claim(plan.run_dir, plan.memory_url if task == "train" else None, "resume" if plan.resumed else "run_dir")
     try:
@@ -141,12 +147,13 @@ def _run(plan: SystemPlan, plain: dict, task: str, overrides: list[str] | None =
     try:
         for line in claim.accept():
             print(line, flush=True)
-        return _accepted(plan, plain, task, overrides, checked)
+        return _accepted(plan, plain, task, overrides, checked, signals)
     finally:
         claim.release()
 
 
-def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, checked: Checked) -> dict:
+def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, checked: Checked,
+              signals: StopSignals | None = None) -> dict:
     from memory_store.errors import MemoryStoreError
 
     if checked.spent:
@@ -167,7 +174,13 @@ def _accepted(plan: SystemPlan, plain: dict, task: str, overrides, checked: Chec
         raise ConfigError("memory.url", str(error)) from error
     inserted_before = _inserted(store)
     print(track_line(plan, plain), flush=True)
-    summary = _supervised(plan, task)
+    try:
+        summary = _supervised(plan, task)
+    except SystemExit as stop:
+        # Ray's own SIGTERM handler, in place while Ray starts: it has stopped what it started.
+        raise Terminated() from stop
+    if signals is not None:
+        signals.stopping()          # the run has stopped: a SIGTERM now must not cut its summary short
     if checked.fresh:
         summary["fresh_learner"] = checked.fresh
     # How much of what the learner drew was refused as damaged; tasks ends the run non-zero over the limit.

@@ -9,6 +9,8 @@ import socket
 import subprocess
 import sys
 
+import pytest
+
 from macarons_launch.tasks import EXIT_BAD_CONFIG
 from macarons_launch.signals import EXIT_TERMINATED
 from learner.checkpoint import load_checkpoint
@@ -42,3 +44,61 @@ def test_sigterm_is_a_clean_stop_and_a_second_launch_is_refused_meanwhile(tmp_pa
     assert len(rows) == sum(updates.values())
     # A clean end leaves no lock and no record of Ray processes behind.
     assert not (run_dir / "run.lock").exists() and not (run_dir / "ray_processes.json").exists()
+
+
+# A launch (dispatch, as launch.py runs it) that sends itself SIGTERM at one moment of its start:
+# once the run folder and its memory are locked (before the checks and Ray), or just after Ray
+# has started. It prints the processes still running below it once it has returned.
+EARLY = """
+import os, signal, sys, time
+sys.path[:0] = [{root!r}, {tests!r}]
+import macarons_launch.ray_local as ray_local
+import macarons_launch.training as training
+from macarons_launch.processes import descendants
+from macarons_launch.tasks import dispatch
+from system_config import compose_config
+
+moment, line = sys.argv[1], sys.argv[2:]
+
+def then_sigterm(real, first=False):
+    def call(*args, **kwargs):
+        if first:
+            os.kill(os.getpid(), signal.SIGTERM)
+        out = real(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return out
+    return call
+
+if moment == "locked":
+    training._checks = then_sigterm(training._checks, first=True)
+else:
+    ray_local.ray_log_file = then_sigterm(ray_local.ray_log_file)     # the first thing after Ray's start
+status = dispatch(compose_config(*line), overrides=line)
+deadline = time.monotonic() + 20
+while descendants(os.getpid()) and time.monotonic() < deadline:
+    time.sleep(0.2)
+print("left", len(descendants(os.getpid())), flush=True)
+sys.exit(status)
+"""
+
+
+@pytest.mark.parametrize("moment", ["locked", "ray started"])
+def test_sigterm_while_the_run_starts_stops_cleanly_and_leaves_nothing_running(tmp_path, moment):
+    """A SIGTERM some 30 s into a launch, while Ray and the actors started, killed the driver at
+    once (exit 143 by the signal, no message) and left run.lock, memory.zarr.lock and
+    ray_processes.json behind (issue 26, item 5)."""
+    from system_config import make_run, snapshot
+
+    run = make_run(tmp_path / "run")
+    before = snapshot(run)
+    script = EARLY.format(root=str(ROOT), tests=str(ROOT / "tests" / "system"))
+    done = subprocess.run([sys.executable, "-c", script, moment, f"resume={run}", "budget.trajectories=2",
+                           "learner.fresh_on_resume=true"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == EXIT_TERMINATED, done.stdout[-2000:] + done.stderr[-2000:]
+    assert "stopped by SIGTERM while the run started: nothing was run" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "left 0"              # no Ray process outlives it
+    left = {name for name in ("run.lock", "memory.zarr.lock", "ray_processes.json") if (run / name).exists()}
+    assert left == set()
+    if moment == "locked":
+        assert snapshot(run) == before                                   # nothing was written
