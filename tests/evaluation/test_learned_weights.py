@@ -233,9 +233,12 @@ def test_the_old_procedural_perfect_depth_file_needs_the_override_for_macarons()
     old = next(path for path in (ROOT / "weights" / "macarons-cpu-procedural-perfect-depth.pt",
                                  ROOT / "weights" / "macarons-cpu.pt") if path.is_file())
     metadata = Networks.load(old, ModelsConfig.from_dict(preset("cpu")["models"]), "cpu").metadata
-    assert "stages" not in metadata and metadata["track"] == "perfect_depth"
-    assert [(s.recorded, s.track) for s in stages_of(metadata, str(old))] == [(False, "perfect_depth")]
-    with pytest.raises(ConfigError, match="stage 1 of 1") as error:
+    # Its record (written into its metadata from its documented recipe): depth on the RGB
+    # track, then occupancy and coverage on the perfect-depth track.
+    assert metadata["track"] == "perfect_depth"
+    assert [(s.recorded, s.track, s.networks) for s in stages_of(metadata, str(old))] == [
+        (True, "rgb", ("depth",)), (True, "perfect_depth", ("occupancy", "coverage"))]
+    with pytest.raises(ConfigError, match="stage 2 of 2") as error:
         launched_config(composed("policy=[macarons]", f"evaluation.weights={old}", preset_name="cpu"))
     assert str(old) in str(error.value)
     config = launched_config(composed("policy=[macarons]", f"evaluation.weights={old}",
