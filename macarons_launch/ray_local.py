@@ -32,23 +32,23 @@ def ray_for_run(run_dir: Path, address: str | None, num_cpus: int | None, log_to
         from macarons_launch.processes import descendants
 
         before_ray = descendants(os.getpid())
-    # The launch's SIGTERM handler (signals): ray.init puts Ray's own in place (it stops Ray's
-    # processes and exits), so the launch's goes back as soon as Ray has started.
-    handler = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
     ray_log = processes = None
     try:
-        if owned and address:
-            join_cluster(address, log_to_console)
-        elif owned:
-            start_local_ray(num_cpus or os.cpu_count(), configure_logging=log_to_console)
-        if callable(handler):
-            signal.signal(signal.SIGTERM, handler)
+        with sigterm_after_start() as received:
+            if owned and address:
+                join_cluster(address, log_to_console)
+            elif owned:
+                start_local_ray(num_cpus or os.cpu_count(), configure_logging=log_to_console)
         ray_log = ray_log_file(run_dir) if owned else None
         if before_ray is not None:
             from macarons_launch.processes import ProcessRecord
 
             processes = ProcessRecord(run_dir, before_ray)
             processes.refresh()
+        if received:
+            # A SIGTERM came while Ray started: the launch's handler gets it now that the session
+            # is recorded, so that the stop below removes all of it (agents included).
+            received[0](signal.SIGTERM, None)
         yield processes
     finally:
         if owned:
@@ -56,6 +56,36 @@ def ray_for_run(run_dir: Path, address: str | None, num_cpus: int | None, log_to
         close_ray_log(ray_log)
         if processes is not None:
             processes.remove()
+
+
+@contextmanager
+def sigterm_after_start():
+    """Within (Ray's start): a SIGTERM is kept, not acted on; yields a list that then holds the
+    launch's handler, to be called once Ray has started and its processes are recorded. ray.init
+    would install Ray's own handler, which kills the GCS and raylet and exits, leaving the
+    raylet's agents orphaned for a minute or more; it is kept from doing so for the start only
+    (ray._private.utils.set_sigterm_handler, what ray.init and its node call), and the
+    launch's handler is back in place after. Outside the main thread, or with no handler of the
+    launch's (a Python function) installed, Ray's start is left as it is."""
+    import ray._private.utils as ray_utils
+
+    handler = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
+    if not callable(handler):
+        yield []
+        return
+    kept: list = []
+    installer = ray_utils.set_sigterm_handler
+    signal.signal(signal.SIGTERM, lambda signum, frame: kept.append(signum))
+    ray_utils.set_sigterm_handler = lambda sigterm_handler: None
+    received: list = []
+    try:
+        yield received
+    finally:
+        ray_utils.set_sigterm_handler = installer
+        # Also over any handler Ray's core worker installed from C while it started.
+        signal.signal(signal.SIGTERM, handler)
+        if kept:
+            received.append(handler)
 
 
 def join_cluster(address: str, log_to_console: bool) -> None:

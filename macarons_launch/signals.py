@@ -10,8 +10,9 @@ that the stop can finish.
 
 The launch installs it from its first second (training.train_task, before the run folder is
 claimed and Ray started): a SIGTERM while the run starts unwinds it (the locks released, the
-Ray it started shut down) and the launch exits 143 without running anything. Ray's start puts
-its own handler in place; ray_local puts the run's back right after. The supervisor's own
+Ray it started shut down) and the launch exits 143 without running anything. During Ray's start
+a SIGTERM is kept and handed to it once Ray has started (ray_local.sigterm_after_start: Ray's
+own handler would leave the raylet's agents running). The supervisor's own
 `sigterm_stops()` inside finds it installed and uses the same StopSignals, so that once the
 run is stopping a SIGTERM stays ignored until the launch has written its summary.
 """

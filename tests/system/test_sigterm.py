@@ -4,10 +4,12 @@ explorers stop after their step, the learner writes its final checkpoint, summar
 
 import csv
 import json
+import os
 import signal
 import socket
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -47,57 +49,78 @@ def test_sigterm_is_a_clean_stop_and_a_second_launch_is_refused_meanwhile(tmp_pa
 
 
 # A launch (dispatch, as launch.py runs it) that sends itself SIGTERM at one moment of its start:
-# once the run folder and its memory are locked (before the checks and Ray), or just after Ray
-# has started. It prints the processes still running below it once it has returned.
+# once the run folder and its memory are locked (before the checks and Ray), inside ray.init once
+# its node has started the GCS, raylet and agents (Ray's own handler would be in place there), or
+# just after Ray has started.
 EARLY = """
-import os, signal, sys, time
+import os, signal, sys
 sys.path[:0] = [{root!r}, {tests!r}]
+import ray._private.node as node
 import macarons_launch.ray_local as ray_local
 import macarons_launch.training as training
-from macarons_launch.processes import descendants
 from macarons_launch.tasks import dispatch
 from system_config import compose_config
 
 moment, line = sys.argv[1], sys.argv[2:]
 
-def then_sigterm(real, first=False):
+def sigterm_then(real, after=False):
     def call(*args, **kwargs):
-        if first:
+        if not after:
             os.kill(os.getpid(), signal.SIGTERM)
         out = real(*args, **kwargs)
-        os.kill(os.getpid(), signal.SIGTERM)
+        if after:
+            os.kill(os.getpid(), signal.SIGTERM)
         return out
     return call
 
 if moment == "locked":
-    training._checks = then_sigterm(training._checks, first=True)
+    training._checks = sigterm_then(training._checks)
+elif moment == "ray starting":
+    node.Node.start_ray_processes = sigterm_then(node.Node.start_ray_processes, after=True)
 else:
-    ray_local.ray_log_file = then_sigterm(ray_local.ray_log_file)     # the first thing after Ray's start
-status = dispatch(compose_config(*line), overrides=line)
-deadline = time.monotonic() + 20
-while descendants(os.getpid()) and time.monotonic() < deadline:
-    time.sleep(0.2)
-print("left", len(descendants(os.getpid())), flush=True)
-sys.exit(status)
+    ray_local.ray_log_file = sigterm_then(ray_local.ray_log_file)      # the first thing after the start
+sys.exit(dispatch(compose_config(*line), overrides=line))
 """
 
 
-@pytest.mark.parametrize("moment", ["locked", "ray started"])
+def _group(pgid: int) -> list[str]:
+    """The live processes of a process group (a launch started in a session of its own: every
+    process Ray started for it stays in its group, orphaned or not)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        try:
+            fields = open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if entry.isdigit() and int(fields[2]) == pgid and fields[0] != "Z":
+            found.append(f"{entry} {open(f'/proc/{entry}/cmdline').read().replace(chr(0), ' ')[:60]}")
+    return found
+
+
+@pytest.mark.parametrize("moment", ["locked", "ray starting", "ray started"])
 def test_sigterm_while_the_run_starts_stops_cleanly_and_leaves_nothing_running(tmp_path, moment):
     """A SIGTERM some 30 s into a launch, while Ray and the actors started, killed the driver at
     once (exit 143 by the signal, no message) and left run.lock, memory.zarr.lock and
-    ray_processes.json behind (issue 26, item 5)."""
+    ray_processes.json behind (issue 26, item 5); inside ray.init, Ray's own handler stopped its
+    GCS and raylet but left the raylet's agents running."""
     from system_config import make_run, snapshot
 
     run = make_run(tmp_path / "run")
     before = snapshot(run)
     script = EARLY.format(root=str(ROOT), tests=str(ROOT / "tests" / "system"))
-    done = subprocess.run([sys.executable, "-c", script, moment, f"resume={run}", "budget.trajectories=2",
-                           "learner.fresh_on_resume=true"], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert done.returncode == EXIT_TERMINATED, done.stdout[-2000:] + done.stderr[-2000:]
-    assert "stopped by SIGTERM while the run started: nothing was run" in done.stderr
-    assert "Traceback" not in done.stderr
-    assert done.stdout.strip().splitlines()[-1] == "left 0"              # no Ray process outlives it
+    process = subprocess.Popen([sys.executable, "-c", script, moment, f"resume={run}", "budget.trajectories=2",
+                                "learner.fresh_on_resume=true"], cwd=ROOT, text=True, start_new_session=True,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        out, err = process.communicate(timeout=300)
+    finally:
+        process.kill()
+    assert process.returncode == EXIT_TERMINATED, out[-2000:] + err[-2000:]
+    assert "stopped by SIGTERM while the run started: nothing was run" in err and "Traceback" not in err
+    deadline = time.monotonic() + 20
+    while _group(process.pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _group(process.pid) == []                                     # no Ray process outlives it
     left = {name for name in ("run.lock", "memory.zarr.lock", "ray_processes.json") if (run / name).exists()}
     assert left == set()
     if moment == "locked":
