@@ -118,11 +118,14 @@ def test_training_trajectories_log_their_learning_diagnostics(smoke_run):
         assert 0 <= float(row["occupancy_accuracy"]) <= 1
         line = next(t for t in summary["trajectories"] if t["explorer"] == int(row["explorer"]))
         assert line["depth_abs_rel"] == pytest.approx(float(row["depth_abs_rel"]))
-    frames = 1 + STEPS * 2                                 # tiny: 2 frames per step, the start frame has depth
     for f in sorted((run_dir / "metrics" / "coverage").glob("*.json")):
-        diagnostics = json.loads(f.read_text())["diagnostics"]
+        logged = json.loads(f.read_text())
+        diagnostics = logged["diagnostics"]
         assert [d["step"] for d in diagnostics["decisions"]] == [0, 4]      # tiny: every 4 steps and the last
-        assert diagnostics["depth_frames"] == frames
+        # Every frame the explorer perceived with geometry in range is scored: the start frame and
+        # 2 frames per step (tiny), rendered again here; a training start is drawn anywhere in the
+        # grid, so a frame may see no geometry within the sensor range.
+        assert diagnostics["depth_frames"] == _frames_with_geometry(run_dir, logged)
     means = summary["diagnostics"]
     assert set(means) == set(DIAGNOSTIC_KEYS)
     assert means["depth_abs_rel"] == pytest.approx(np.mean([float(r["depth_abs_rel"]) for r in rows]))
@@ -130,6 +133,26 @@ def test_training_trajectories_log_their_learning_diagnostics(smoke_run):
     board.Reload()
     tags = set(board.Tags()["scalars"])
     assert {f"{key}/explorer{i}" for key in ("depth_abs_rel", "occupancy_accuracy") for i in (0, 1)} <= tags
+
+
+def _frames_with_geometry(run_dir, logged) -> int:
+    """Frames of a logged training trajectory whose render hits geometry within the sensor range."""
+    import yaml
+
+    from scenes.config import ScenesConfig
+    from scenes.scene import build_scene, scene_mesh_for
+
+    plain = yaml.safe_load((run_dir / "config.yaml").read_text())
+    scenes = ScenesConfig.from_cfg(plain)
+    config = scenes.scenes[logged["scene_index"]]
+    scene = build_scene(scene_mesh_for(config), config, scenes.camera, config.name)
+    poses = logged["pose_indices"]
+    frames = [scene.render_pose(poses[0])]
+    for a, b in zip(poses[:-1], poses[1:]):
+        frames += [scene.render(pose) for pose in scene.fly(a, b, plain["explorer"]["frames_per_step"])]
+    assert len(frames) == 1 + STEPS * plain["explorer"]["frames_per_step"]
+    reach = plain["explorer"]["sensor_range"] * scene.box.diagonal
+    return sum(bool((frame.mask & (frame.depth > 0) & (frame.depth <= reach)).any()) for frame in frames)
 
 
 def test_the_display_shows_the_memory_size_and_rereads_it_only_when_due(smoke_run, monkeypatch):
