@@ -2,7 +2,6 @@
 leaves the depth network untrained and is named in every output (no Ray: the explorer and
 learner services run in this process)."""
 
-import json
 import time
 from dataclasses import replace
 
@@ -58,8 +57,8 @@ def test_summary_config_and_console_name_the_track(tmp_path, capsys):
     assert dispatch(cfg) == 0
     out = capsys.readouterr().out
     assert "track perfect_depth (ablation" in out and "track perfect_depth\n" in out
-    assert json.loads((tmp_path / "summary.json").read_text())["track"] == "perfect_depth"
-    assert OmegaConf.load(tmp_path / "config.yaml").track == "perfect_depth"
+    # A run whose budget is spent writes nothing (issue 26, finding 7): its summary is printed only.
+    assert not (tmp_path / "summary.json").exists() and not (tmp_path / "config.yaml").exists()
     assert (tmp_path / RUN_STATE).exists()
 
 
