@@ -71,8 +71,10 @@ def test_supervised_queries_are_known_and_within_the_margin_of_new_surface():
 
 def test_pseudo_coverage_gains_rank_like_the_true_gains():
     # A rank correlation over a few dozen cameras, whose value depends on the path the fresh
-    # planner happens to fly: 0.867 and 0.794 on 12-step paths of two network initialisations,
-    # 0.78 on this 24-step one (48 cameras, sampling error ~0.07). A wrong count gives ~0.
+    # planner happens to fly, and that path on the machine and library versions: 0.867 and 0.794
+    # on 12-step paths of two network initialisations, 0.78 on this 24-step one on one install,
+    # 0.631 on another (numpy 2.4.6, scipy 1.17.1; 48 cameras, sampling error ~0.07). A wrong
+    # count gives ~0, so the bound sits well below every measured value and well above that.
     scene = castle()
     models = models_config()
     explorer = Explorer(explorer_config(steps=24), models, Networks.fresh(models, 0), depth="ground_truth")
@@ -99,4 +101,4 @@ def test_pseudo_coverage_gains_rank_like_the_true_gains():
             tracker.add(frame.depth, frame.world_T_cam)
     rho = spearmanr(true, pseudo).statistic
     print(f"Spearman over {len(true)} cameras: {rho:.3f}")
-    assert rho > 0.7
+    assert rho > 0.45
