@@ -21,7 +21,7 @@ def clock_text(seconds: float | None) -> str:
     """h:mm:ss or m:ss; '-' when unknown."""
     if seconds is None:
         return "-"
-    minutes, secs = divmod(int(round(max(seconds, 0.0))), 60)
+    minutes, secs = divmod(int(max(seconds, 0.0)), 60)
     hours, minutes = divmod(minutes, 60)
     return f"{hours:d}:{minutes:02d}:{secs:02d}" if hours else f"{minutes:d}:{secs:02d}"
 
