@@ -267,7 +267,7 @@ def test_a_two_job_sweep_runs_both(tmp_path):
         rows = list(csv.DictReader(handle))
     assert [row["job"] for row in rows] == [jobs[0].name, jobs[1].name]
     assert "replay.depth=1" in rows[1]["overrides"] and rows[1]["reason"] == "budget"
-    assert (tmp_path / "results.md").read_text().count("\n| ") == 3       # header + 2 jobs
+    assert (tmp_path / "results.md").read_text().count("\n| ") == 4       # header, rule, 2 jobs
 
 
 def test_replay_task_trains_the_learner_alone_on_an_existing_memory(smoke_run, tmp_path):
